@@ -1,0 +1,73 @@
+"""The HTML report opens offline in headless Chromium and its plots load (issue 5).
+
+Screenshots are saved under ``test-artifacts/`` at the repository root (git-ignored).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from test_report import factorial_manifest, factorial_table, write_sweep
+from ti_vehsim.report import build_report
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = [pytest.mark.browser,
+              pytest.mark.skipif(not CHROMIUM.exists(), reason="needs /usr/bin/chromium")]
+
+
+def test_report_opens_in_headless_chromium(tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    df = factorial_table(fail=(7, 8, 61))
+    d = write_sweep(tmp_path / "sweep", df, factorial_manifest(len(df)))
+    df2 = factorial_table(seed=4)
+    df2["event_time"] += 0.1
+    d2 = write_sweep(tmp_path / "sweep_b", df2, factorial_manifest(len(df2), name="heavier"))
+    out = build_report(d, compare_dir=d2)
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    external = []
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 1400})
+
+            def guard(route):  # the report must not need anything but its own file
+                if not route.request.url.startswith(("file://", "data:")):
+                    external.append(route.request.url)
+                    return route.abort()
+                return route.continue_()
+
+            page.route("**/*", guard)
+            page.goto(out.resolve().as_uri(), wait_until="load")
+            imgs = page.evaluate(
+                "() => Array.from(document.images).map(i => ({w: i.naturalWidth, h: i.naturalHeight,"
+                " ok: i.complete, alt: i.alt}))")
+            assert page.title().startswith("Sweep report")
+            assert page.locator("h2#overview").is_visible()
+            page.screenshot(path=str(ARTIFACTS / "report_top.png"))
+            page.locator("h2#effects").scroll_into_view_if_needed()
+            page.screenshot(path=str(ARTIFACTS / "report_effects.png"))
+            page.locator("h2#best").scroll_into_view_if_needed()
+            page.screenshot(path=str(ARTIFACTS / "report_best.png"))
+            page.locator("h2#thesis").scroll_into_view_if_needed()
+            page.screenshot(path=str(ARTIFACTS / "report_thesis.png"))
+            page.screenshot(path=str(ARTIFACTS / "report_full.png"), full_page=True)
+            failed_rows = page.locator("text=yaw rate above 3 rad/s").count()
+        finally:
+            browser.close()
+    assert external == []
+    assert len(imgs) >= 10
+    bad = [i for i in imgs if not (i["ok"] and i["w"] > 0 and i["h"] > 0)]
+    assert bad == [], bad
+    alts = " ".join(i["alt"] for i in imgs)
+    for kind in ("distribution", "main effects", "interactions", "sensitivity", "Pareto",
+                 "Time to 100 m vs driver mass", "comparison"):
+        assert kind in alts
+    assert failed_rows >= 3
+    assert (ARTIFACTS / "report_top.png").stat().st_size > 10_000
