@@ -292,6 +292,20 @@ def test_src_and_spearman_match_independent_ols():
     assert s.loc["vehicle.aero.downforce_rear", "src"] < 0 < s.loc["vehicle.cg.z", "src"]
 
 
+def test_src_two_level_categorical_as_indicator(fact):
+    df, facs = fact
+    s = S.sensitivity(df, facs, ["event_time"], {"method": "full_factorial"})
+    s = s[s["scene"] == "acceleration"].set_index("factor")
+    assert s.loc[TYRE, "note"] == "indicator B vs A" and s.loc[TYRE, "src"] < 0
+    ok = df[(df["scene"] == "acceleration") & (df["status"] == "ok")]
+    X = np.column_stack([ok[MASS], (ok[TYRE] == "B").astype(float), ok[DF]])
+    Z = sps.zscore(X, ddof=1)
+    zy = sps.zscore(ok["event_time"].to_numpy(), ddof=1)
+    beta = np.linalg.lstsq(np.column_stack([np.ones(len(zy)), Z]), zy, rcond=None)[0]
+    np.testing.assert_allclose(s.loc[[MASS, TYRE, DF], "src"], beta[1:], rtol=1e-9)
+    assert list(s.sort_values("rank").index) == [MASS, TYRE, DF]
+
+
 # --------------------------------------------------------------------------------------------
 # comparisons
 # --------------------------------------------------------------------------------------------
@@ -530,3 +544,45 @@ def test_report_without_manifest_and_all_failed_scene(tmp_path):
     assert out == tmp_path / "r" / "report.html"
     text = out.read_text()
     assert "timeout" in text and f"Failed runs ({(df[MASS] == 120).sum()})" in text
+
+
+def test_every_table_cell_comes_from_the_stats_tables(report):
+    """The renderer shows the stats DataFrames verbatim: every cell of every HTML table is a
+    formatted value of a table returned by compute_tables (checked against numpy/scipy above)
+    or of the manifest."""
+    out, d, d2, df = report
+    sweep, other = S.load_sweep(d), S.load_sweep(d2)
+    t = compute_tables(sweep, other, results_label=str(d))
+    allowed = {"", "–"}
+    for name, tab in t.items():
+        for col in tab.columns:
+            allowed.add(str(col))
+            for v in tab[col]:
+                allowed.add(S.fmt_num(v) if not isinstance(v, str) else v)
+    man = factorial_manifest(len(df))
+    allowed |= {str(v) for v in man.values() if not isinstance(v, (dict, list))}
+    allowed |= {S.fmt_num(v) for v in man.values() if isinstance(v, (int, float))}
+    for f in man["factors"]:
+        allowed |= {f["path"], f["kind"], str(f.get("bounds", f.get("levels"))),
+                    str(df[f["path"]].nunique())}
+    text = out.read_text()
+    cells = [html_unescape(c) for c in re.findall(r"<td[^>]*>(?:<code>)?([^<]*)(?:</code>)?</td>", text)]
+    overview = {"tyre_mass", "sweeps/tyre_mass.yaml", str(d), "acceleration, skidpad",
+                "method=full_factorial, n=240, seed=1", "event_time, peak_ay", "240", "3",
+                f"heavier ({d2}), 240 runs"}
+    unexplained = {c for c in cells if c not in allowed and c not in overview}
+    assert unexplained == set()
+    assert len(cells) > 500
+
+
+def html_unescape(s):
+    import html
+    return html.unescape(s)
+
+
+def test_report_all_runs_failed(tmp_path):
+    df = factorial_table(n_rep=1, scenes=("acceleration",))
+    df["status"], df["message"], df["event_time"], df["peak_ay"] = "diverged", "NaN state", np.nan, np.nan
+    d = write_sweep(tmp_path / "bad", df, factorial_manifest(len(df)))
+    text = build_report(d).read_text()
+    assert f"Failed runs ({len(df)})" in text and text.count("NaN state") >= len(df)

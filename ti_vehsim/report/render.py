@@ -106,7 +106,7 @@ def _other_label(a: S.Sweep, b: S.Sweep) -> str:
 def _png(fig: Figure) -> str:
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=_DPI, bbox_inches="tight", metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=_DPI, metadata={"Software": None})
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
@@ -114,8 +114,14 @@ def _img(fig: Figure, alt: str) -> str:
     return f'<img class="plot" alt="{html.escape(alt)}" src="data:image/png;base64,{_png(fig)}">'
 
 
+def _all_numeric(s: pd.Series) -> bool:
+    """True when every value is a real number (level columns mix numbers and labels)."""
+    return bool(len(s)) and all(isinstance(v, (int, float, np.integer, np.floating))
+                                and not isinstance(v, bool) for v in s)
+
+
 def _fig_distribution(values: np.ndarray, row: pd.Series, scene: str, metric: str) -> Figure:
-    fig = Figure(figsize=(9, 3.2))
+    fig = Figure(figsize=(9, 3.2), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
     ax1.hist(values, bins=min(40, max(5, int(np.sqrt(len(values))))), color="#4c78a8", alpha=0.85)
     ax2.ecdf(values, color="#4c78a8")
@@ -130,7 +136,6 @@ def _fig_distribution(values: np.ndarray, row: pd.Series, scene: str, metric: st
     ax1.set_title(f"{scene}: {metric} histogram (n={len(values)})", fontsize=10)
     ax2.set_title(f"{scene}: {metric} ECDF", fontsize=10)
     ax2.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
     return fig
 
 
@@ -138,11 +143,11 @@ def _fig_main_effects(me: pd.DataFrame, order: list[str], scene: str, metric: st
     facs = order[:_MAX_FACTOR_PLOTS]
     ncol = min(3, len(facs))
     nrow = int(np.ceil(len(facs) / ncol))
-    fig = Figure(figsize=(3.3 * ncol, 2.7 * nrow))
+    fig = Figure(figsize=(3.3 * ncol, 2.7 * nrow), layout="constrained")
     axes = np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False)).ravel()
     for ax, f in zip(axes, facs):
         m = me[me["factor"] == f]
-        numeric = pd.api.types.is_numeric_dtype(m["x"])
+        numeric = _all_numeric(m["x"])
         x = m["x"].to_numpy(dtype=float) if numeric else np.arange(len(m))
         lo, hi = m["ci_lo"].to_numpy(dtype=float), m["ci_hi"].to_numpy(dtype=float)
         if numeric:
@@ -160,17 +165,16 @@ def _fig_main_effects(me: pd.DataFrame, order: list[str], scene: str, metric: st
     for ax in axes[len(facs):]:
         ax.set_visible(False)
     fig.suptitle(f"{scene}: main effects on {metric} (mean, 95% CI band)", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
 def _fig_interactions(pairs: pd.DataFrame, cells: pd.DataFrame, scene: str, metric: str) -> Figure:
     n = len(pairs)
-    fig = Figure(figsize=(3.6 * n, 3.0))
+    fig = Figure(figsize=(3.6 * n, 3.0), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, n, squeeze=False)).ravel()
     for ax, (_, p) in zip(axes, pairs.iterrows()):
         c = cells[(cells["factor_a"] == p["factor_a"]) & (cells["factor_b"] == p["factor_b"])]
-        numeric = pd.api.types.is_numeric_dtype(c["x_a"])
+        numeric = _all_numeric(c["x_a"])
         lv_a = list(dict.fromkeys(c["level_a"]))
         for lb, h in c.groupby("level_b", sort=False):
             x = h["x_a"].to_numpy(dtype=float) if numeric else [lv_a.index(v) for v in h["level_a"]]
@@ -184,13 +188,12 @@ def _fig_interactions(pairs: pd.DataFrame, cells: pd.DataFrame, scene: str, metr
         ax.legend(title=p["factor_b"], fontsize=6, title_fontsize=6)
         ax.tick_params(labelsize=7)
     fig.suptitle(f"{scene}: two-factor interactions on {metric}", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
 def _fig_sensitivity(s: pd.DataFrame, scene: str, metric: str) -> Figure:
     s = s.sort_values("rank", ascending=False)  # most important at the top
-    fig = Figure(figsize=(6.5, 0.45 * len(s) + 1.3))
+    fig = Figure(figsize=(6.5, 0.45 * len(s) + 1.3), layout="constrained")
     ax = fig.subplots()
     y = np.arange(len(s))
     if (s["method"] == "sobol").all():
@@ -207,12 +210,11 @@ def _fig_sensitivity(s: pd.DataFrame, scene: str, metric: str) -> Figure:
     ax.set_yticks(y, s["factor"], fontsize=8)
     ax.legend(fontsize=7)
     ax.set_title(f"{scene}: what matters most for {metric}", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
 def _fig_pareto(p: pd.DataFrame, ca: str, cb: str) -> Figure:
-    fig = Figure(figsize=(5.5, 4.2))
+    fig = Figure(figsize=(5.5, 4.2), layout="constrained")
     ax = fig.subplots()
     off = p[~p["on_front"]]
     on = p[p["on_front"]].sort_values(ca)
@@ -222,12 +224,11 @@ def _fig_pareto(p: pd.DataFrame, ca: str, cb: str) -> Figure:
     ax.set_ylabel(cb)
     ax.legend(fontsize=8)
     ax.set_title("Pareto front (mean over replicates)", fontsize=10)
-    fig.tight_layout()
     return fig
 
 
 def _fig_thesis(m: pd.DataFrame, title: str, xlabel: str, scene: str) -> Figure:
-    fig = Figure(figsize=(5.5, 3.8))
+    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
     ax = fig.subplots()
     x = m["x"].to_numpy(dtype=float)
     lo = m["mean"] - m["ci_lo"]
@@ -239,12 +240,11 @@ def _fig_thesis(m: pd.DataFrame, title: str, xlabel: str, scene: str) -> Figure:
     ax.set_title(f"{title} ({scene})", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     return fig
 
 
-def _fig_forest(c: pd.DataFrame) -> Figure:
-    fig = Figure(figsize=(7, 0.4 * len(c) + 1.2))
+def _fig_forest(c: pd.DataFrame, metric: str) -> Figure:
+    fig = Figure(figsize=(7, 0.4 * len(c) + 1.2), layout="constrained")
     ax = fig.subplots()
     y = np.arange(len(c))[::-1]
     err = np.vstack([(c["diff"] - c["ci_lo"]).fillna(0), (c["ci_hi"] - c["diff"]).fillna(0)])
@@ -254,10 +254,9 @@ def _fig_forest(c: pd.DataFrame) -> Figure:
             ax.errorbar(c["diff"].to_numpy()[mask], y[mask], xerr=err[:, mask], fmt="o", ms=4,
                         color=col, ecolor=col, capsize=3)
     ax.axvline(0, color="k", lw=0.8)
-    ax.set_yticks(y, [f"{v} · {s} {m}" for v, s, m in zip(c["variant"], c["scene"], c["metric"])],
+    ax.set_yticks(y, [f"{v} vs {b} · {s}" for v, b, s in zip(c["variant"], c["baseline"], c["scene"])],
                   fontsize=7)
-    ax.set_xlabel("variant − baseline (95% bootstrap CI); red = significant")
-    fig.tight_layout()
+    ax.set_xlabel(f"{metric}: variant − baseline (95% bootstrap CI); red = significant")
     return fig
 
 
@@ -440,14 +439,16 @@ def _sensitivity(t) -> list[str]:
            "z-scores, t CIs) and Spearman rank correlations.</p>"]
     for (scene, metric), s in sens.groupby(["scene", "metric"], sort=False):
         out.append(f"<h3>{html.escape(scene)} · {html.escape(metric)}</h3>")
-        notes = [n for n in s["note"].dropna().unique() if n]
-        for n in notes:
+        fallback = {n.split("; ")[0] for n in s["note"].dropna() if n.startswith("Sobol not possible")}
+        for n in sorted(fallback):
             out.append(f"<p class='muted'>{html.escape(n)}</p>")
         if len(s):
             out.append(_img(_fig_sensitivity(s, scene, metric), f"sensitivity of {metric}"))
         cols = (["factor", "rank", "S1", "S1_lo", "S1_hi", "ST", "ST_lo", "ST_hi", "n"]
                 if (s["method"] == "sobol").all() else
                 ["factor", "rank", "src", "src_lo", "src_hi", "spearman", "spearman_p", "r2", "n"])
+        if s["note"].fillna("").str.len().gt(0).any():
+            cols.append("note")
         out.append(_table(s[cols]))
     return out
 
@@ -467,7 +468,8 @@ def _comparisons(t, have_compare: bool, sweep, compare) -> list[str]:
     out.append("<ul>" + "".join(
         f"<li class='verdict{' sig' if s else ''}'>{html.escape(v)}</li>"
         for v, s in zip(c["verdict"], c["significant"])) + "</ul>")
-    out.append(_img(_fig_forest(c), "comparison forest plot"))
+    for metric, cm in c.groupby("metric", sort=False):
+        out.append(_img(_fig_forest(cm, metric), f"comparison forest plot for {metric}"))
     shown = c.drop(columns=["verdict", "kind", "factor", "paired", "better"])
     out.append("<div class='scroll'>" + _table(shown) + "</div>")
     for f in sweep.factors:

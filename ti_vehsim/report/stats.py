@@ -521,13 +521,29 @@ def sobol_indices(df: pd.DataFrame, factors: Sequence[str], metric: str,
 def src_indices(df: pd.DataFrame, factors: Sequence[str], metric: str,
                 confidence: float = 0.95) -> pd.DataFrame:
     """Standardised regression coefficients (OLS on z-scored factors and metric, with t CIs)
-    and Spearman rank correlations (scipy.stats.spearmanr) for numeric factors."""
+    and Spearman rank correlations (scipy.stats.spearmanr).
+
+    Numeric factors enter as they are; a two-level categorical factor enters as the 0/1
+    indicator of its second level (sorted), said in ``note``; categorical factors with more
+    levels are left out (see main effects and comparisons for them)."""
     v = _values(df, metric)
-    facs = [f for f in factors if _is_numeric(v[f]) and v[f].nunique() >= 2]
+    facs, cols, notes = [], [], {}
+    for f in factors:
+        lv = pd.unique(v[f].dropna())
+        if len(lv) < 2:
+            continue
+        if _is_numeric(v[f]):
+            facs.append(f)
+            cols.append(v[f].to_numpy(dtype=float))
+        elif len(lv) == 2:  # two-level categorical: 0/1 indicator of the second (sorted) level
+            lo_, hi_ = sorted(map(str, lv))
+            facs.append(f)
+            cols.append((v[f].astype(str) == hi_).to_numpy(dtype=float))
+            notes[f] = f"indicator {hi_} vs {lo_}"
     rows = []
     y = v[metric].to_numpy(dtype=float)
     if len(facs) and len(y) > len(facs) + 1 and np.std(y) > 0:
-        X = v[facs].to_numpy(dtype=float)
+        X = np.column_stack(cols)
         Z = (X - X.mean(0)) / X.std(0, ddof=1)
         zy = (y - y.mean()) / y.std(ddof=1)
         D = np.column_stack([np.ones(len(zy)), Z])
@@ -542,9 +558,10 @@ def src_indices(df: pd.DataFrame, factors: Sequence[str], metric: str,
             rho = sps.spearmanr(X[:, j], y)
             rows.append({"factor": f, "src": beta[j + 1], "src_lo": beta[j + 1] - tq * se[j + 1],
                          "src_hi": beta[j + 1] + tq * se[j + 1], "spearman": float(rho.statistic),
-                         "spearman_p": float(rho.pvalue), "r2": r2, "n": len(y)})
+                         "spearman_p": float(rho.pvalue), "r2": r2, "n": len(y),
+                         "note": notes.get(f, "")})
     return pd.DataFrame(rows, columns=["factor", "src", "src_lo", "src_hi", "spearman",
-                                       "spearman_p", "r2", "n"])
+                                       "spearman_p", "r2", "n", "note"])
 
 
 def sensitivity(df: pd.DataFrame, factors: Sequence[str], metrics: Sequence[str],
@@ -571,7 +588,10 @@ def sensitivity(df: pd.DataFrame, factors: Sequence[str], metrics: Sequence[str]
             if part is None:
                 part = src_indices(g, factors, metric, confidence)
                 part["method"], part["score"] = "src", part["src"].abs()
-            part["scene"], part["metric"], part["note"] = scene, metric, note
+            part["scene"], part["metric"] = scene, metric
+            if "note" not in part.columns:
+                part["note"] = ""
+            part["note"] = [("; ".join(x for x in (note, n) if x)) for n in part["note"].fillna("")]
             part["rank"] = part["score"].rank(ascending=False, method="first").astype(int)
             parts.append(part.sort_values("rank"))
     if not parts:
