@@ -160,7 +160,18 @@ class TrackGeometry:
             sp = self.s
             arrays = {k: getattr(self, k) for k in
                       ("x", "y", "heading", "curvature", "width_left", "width_right")}
-        return {k: np.interp(s, sp, v) for k, v in arrays.items()}
+        out = {k: np.interp(s, sp, v) for k, v in arrays.items()}
+        # positions: cubic Hermite with the station tangents (removes the chord sagitta)
+        i = np.clip(np.searchsorted(sp, s, side="right") - 1, 0, sp.size - 2)
+        h = sp[i + 1] - sp[i]
+        t = np.clip((s - sp[i]) / h, 0.0, 1.0)
+        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        hd = arrays["heading"]
+        for k, fn in (("x", np.cos), ("y", np.sin)):
+            a = arrays[k]
+            out[k] = h00 * a[i] + h10 * h * fn(hd[i]) + h01 * a[i + 1] + h11 * h * fn(hd[i + 1])
+        return out
 
     # -------------------------------------------------------------- projection
     def project(self, x, y, s_guess=None, window: float = 25.0) -> Projection:
@@ -219,6 +230,19 @@ class TrackGeometry:
             best_s[none] = self.s[i0[none]]
             best_i[none] = i0[none]
             best_d[none] = np.hypot(px[none] - self.x[i0[none]], py[none] - self.y[i0[none]])
+        # refine on the smooth centreline (interpolated heading/curvature): Newton steps on
+        # (p - r(s)) . t(s) = 0, which removes the chord error of the polyline projection
+        for _ in range(2):
+            smp = self.sample(best_s)
+            ch, sh = np.cos(smp["heading"]), np.sin(smp["heading"])
+            dx, dy = px - smp["x"], py - smp["y"]
+            along = dx * ch + dy * sh
+            nrm = -dx * sh + dy * ch
+            denom = np.maximum(1.0 - smp["curvature"] * nrm, 0.1)
+            step = np.clip(along / denom, -self.ds, self.ds)
+            best_s = best_s + step
+            if not self.closed:
+                best_s = np.clip(best_s, 0.0, self.length)
         if self.closed:
             best_s = np.mod(best_s, self.length)
         smp = self.sample(best_s)
