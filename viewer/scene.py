@@ -188,8 +188,7 @@ class CarScene:
 # ----------------------------------------------------------------------
 
 
-def track_edges(track: dict) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Left and right edges (N, 2) of a track dict (centreline, width, closed)."""
+def _track_geometry(track: dict):
     c = np.asarray(track["centreline"], dtype=float).reshape(-1, 2)
     w = np.broadcast_to(np.asarray(track.get("width", 3.0), dtype=float), (len(c),))
     closed = bool(track.get("closed", False))
@@ -201,7 +200,23 @@ def track_edges(track: dict) -> tuple[np.ndarray, np.ndarray, bool]:
         tan = np.gradient(c, axis=0)
     tan /= np.maximum(np.linalg.norm(tan, axis=1, keepdims=True), 1e-12)
     nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+    return c, w, nrm, closed
+
+
+def track_edges(track: dict) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Left and right edges (N, 2) of a track dict (centreline, width, closed)."""
+    c, w, nrm, closed = _track_geometry(track)
     return c + nrm * (w[:, None] / 2), c - nrm * (w[:, None] / 2), closed
+
+
+def _strip(a: np.ndarray, b: np.ndarray, z: float, closed: bool):
+    """Triangle strip between two (N, 2) polylines at height z: (vertices, faces)."""
+    n = len(a)
+    verts = np.concatenate([np.c_[a, np.full(n, z)], np.c_[b, np.full(n, z)]])
+    i = np.arange(n if closed else n - 1)
+    j = (i + 1) % n
+    faces = np.concatenate([np.c_[i, j, n + i], np.c_[j, n + j, n + i]])
+    return verts, faces
 
 
 def _resample(poly: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
@@ -216,25 +231,19 @@ def _resample(poly: np.ndarray, spacing: float, closed: bool) -> np.ndarray:
 
 
 def add_track(server: viser.ViserServer, track: dict, prefix: str = "/track",
-              cone_spacing: float = 5.0) -> list:
+              cone_spacing: float = 5.0, line_width: float = 0.2) -> list:
     """Track as an asphalt ribbon with white edge lines and cones along both edges."""
     sc = server.scene
-    left, right, closed = track_edges(track)
-    n = len(left)
-    z = 0.02
-    verts = np.concatenate([np.c_[left, np.full(n, z)], np.c_[right, np.full(n, z)]])
-    i = np.arange(n - 1 if not closed else n)
-    j = (i + 1) % n
-    faces = np.concatenate([np.c_[i, j, n + i], np.c_[j, n + j, n + i]])
+    c, w, nrm, closed = _track_geometry(track)
+    left, right = c + nrm * (w[:, None] / 2), c - nrm * (w[:, None] / 2)
+    verts, faces = _strip(left, right, 0.02, closed)
     nodes = [sc.add_mesh_simple(f"{prefix}/ribbon", verts, faces, color=(95, 95, 100),
                                 side="double", cast_shadow=False)]
-    for name, edge in (("left", left), ("right", right)):
-        pts = np.c_[edge, np.full(n, 2 * z)]
-        if closed:
-            pts = np.vstack([pts, pts[:1]])
-        segs = np.stack([pts[:-1], pts[1:]], axis=1)
-        nodes.append(sc.add_line_segments(f"{prefix}/edge_{name}", segs, (250, 250, 250),
-                                          thickness=0.08))
+    for name, edge, s in (("left", left, -1.0), ("right", right, 1.0)):
+        inner = edge + s * nrm * line_width  # the line lies just inside the edge
+        verts, faces = _strip(edge, inner, 0.03, closed)
+        nodes.append(sc.add_mesh_simple(f"{prefix}/edge_{name}", verts, faces,
+                                        color=(245, 245, 245), side="double", cast_shadow=False))
     cones = np.concatenate([_resample(left, cone_spacing, closed),
                             _resample(right, cone_spacing, closed)])
     cpos = np.c_[cones, np.zeros(len(cones))].astype(np.float32)
