@@ -33,6 +33,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["TrackGeometry", "Projection", "build_geometry", "find_self_intersections"]
 
 _FINE = 8  # fine samples per station interval while building
+MAX_LENGTH = 100_000.0  # m
+MAX_STATIONS = 2_000_000
 _CLOSE_TOL_POS = 0.5  # m: closed segment tracks must close within this (or 0.1 % of the length)
 _CLOSE_TOL_HEAD = math.radians(2.0)
 
@@ -384,6 +386,15 @@ def build_geometry(spec: "TrackSpec", ds: float = 0.5) -> TrackGeometry:
     """
     raw = spec._raw
     h_target = ds / _FINE
+    if raw[0] == "points":
+        _, x, y, _w = raw
+        approx_len = float(np.sum(np.hypot(np.diff(x), np.diff(y))))
+    else:
+        approx_len = float(sum(sg.pieces()[0] for sg in spec.segments))
+    if approx_len > MAX_LENGTH:
+        raise ValueError(f"track length {approx_len:.0f} m exceeds the supported {MAX_LENGTH:.0f} m")
+    if approx_len / ds > MAX_STATIONS:
+        raise ValueError(f"ds = {ds:g} m gives more than {MAX_STATIONS} stations; use a larger ds")
     if raw[0] == "points":
         _, x, y, w = raw
         sf, X, Y, H, K, W, L = _fine_from_points(x, y, w, spec.closed, spec.smoothing, h_target)
