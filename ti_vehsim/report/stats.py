@@ -492,6 +492,8 @@ def sobol_indices(df: pd.DataFrame, factors: Sequence[str], metric: str,
     from SALib.analyze import sobol as salib_sobol
 
     design = design or {}
+    if "point" not in df.columns:
+        raise ValueError("Sobol needs the `point` column to order the Saltelli design")
     v = _values(df, metric)
     n_points = int(df["point"].nunique())
     got = v.groupby("point")[metric].mean()
