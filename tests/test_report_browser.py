@@ -23,9 +23,9 @@ pytestmark = [pytest.mark.browser,
 
 def test_report_opens_in_headless_chromium(tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api")
-    df = factorial_table(fail=(7, 8, 61))
+    df = factorial_table(n_rep=2, fail=(7, 8, 61))
     d = write_sweep(tmp_path / "sweep", df, factorial_manifest(len(df)))
-    df2 = factorial_table(seed=4)
+    df2 = factorial_table(n_rep=2, seed=4)
     df2["event_time"] += 0.1
     d2 = write_sweep(tmp_path / "sweep_b", df2, factorial_manifest(len(df2), name="heavier"))
     out = build_report(d, compare_dir=d2)
