@@ -1,0 +1,368 @@
+"""Validated, YAML-facing specifications (``*Spec``) of vehicles and scenes.
+
+Everything is SI (m, kg, s, N, rad) except where a key says otherwise in its name
+(``*_rpm``, ``*_deg``, ``*_deg_s``). Unit conversion happens once, when a spec is turned into
+device parameters (``ti_vehsim.engine.params``). Every model is strict: unknown keys, wrong
+types and physically impossible values are rejected with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Optional, Union
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Fraction = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+
+
+DEFAULT_METRICS = (
+    "event_time", "distance", "top_speed", "max_lateral_accel", "max_longitudinal_accel",
+    "min_wheel_load", "max_roll", "max_pitch",
+)
+ALL_METRICS = DEFAULT_METRICS + (
+    "max_braking_decel", "max_wheel_load", "max_slip_angle", "max_slip_ratio", "max_drift", "final_speed",
+    "sim_time", "fuel_used", "time_off_track", "max_lateral_error", "understeer_gradient_deg_per_g",
+    "yaw_rate_gain", "yaw_rate_rise_time", "yaw_rate_peak_time", "yaw_rate_overshoot", "status_time",
+)
+
+
+class Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+# --------------------------------------------------------------------------------------------
+# Vehicle
+# --------------------------------------------------------------------------------------------
+class MassSpec(Spec):
+    sprung: PositiveFloat = Field(description="sprung mass without the driver [kg]")
+    driver: NonNegativeFloat = Field(description="driver mass, added to the sprung mass at the CG [kg]")
+    unsprung_front: PositiveFloat = Field(description="unsprung mass of one front corner [kg]")
+    unsprung_rear: PositiveFloat = Field(description="unsprung mass of one rear corner [kg]")
+    fuel: NonNegativeFloat = Field(0.0, description="fuel on board at the start, at the CG [kg]")
+
+
+class CGSpec(Spec):
+    x: PositiveFloat = Field(description="distance of the CG behind the front axle [m]")
+    y: FiniteFloat = Field(0.0, description="lateral CG offset, positive to the left [m]")
+    z: PositiveFloat = Field(description="CG height above the ground at static ride height [m]")
+
+
+class GeometrySpec(Spec):
+    wheelbase: PositiveFloat
+    track_front: PositiveFloat
+    track_rear: PositiveFloat
+
+
+class InertiaSpec(Spec):
+    roll: PositiveFloat = Field(description="sprung-mass roll inertia about the CG [kg m^2]")
+    pitch: PositiveFloat = Field(description="sprung-mass pitch inertia about the CG [kg m^2]")
+    yaw: PositiveFloat = Field(description="whole-vehicle yaw inertia about the CG [kg m^2]")
+
+
+class AxleSuspensionSpec(Spec):
+    spring_rate: PositiveFloat = Field(description="wheel rate of one corner [N/m]")
+    damping: NonNegativeFloat = Field(description="damping at the wheel of one corner [N s/m]")
+
+
+class SuspensionSpec(Spec):
+    front: AxleSuspensionSpec
+    rear: AxleSuspensionSpec
+
+
+class TyreBaseSpec(Spec):
+    vertical_stiffness: PositiveFloat = Field(description="[N/m]")
+    vertical_damping: NonNegativeFloat = Field(description="[N s/m]")
+    loaded_radius: PositiveFloat = Field(description="rolling radius [m]")
+    wheel_inertia: PositiveFloat = Field(description="spin inertia of one wheel [kg m^2]")
+    bearing_friction: NonNegativeFloat = Field(0.4, description="Coulomb bearing friction torque [N m]")
+    tcc: PositiveFloat = Field(description="tyre correction constant: scales the grip of the force model")
+
+
+class ThesisTyreSpec(TyreBaseSpec):
+    """Erwood's empirical Hoosier R25B fit (peak force vs load, normalised force vs slip)."""
+
+    model: Literal["thesis_hoosier"]
+    sliding_ratio: Fraction = Field(
+        0.7, description="floor of the normalised force at large slip (beyond the ±12.5° data)"
+    )
+
+
+class MagicFormulaTyreSpec(TyreBaseSpec):
+    """Pacejka Magic Formula (pure slip) with linear load sensitivity of friction."""
+
+    model: Literal["magic_formula"]
+    mu_x: PositiveFloat
+    mu_y: PositiveFloat
+    load_sensitivity: Annotated[float, Field(gt=-1.0, le=0.5, allow_inf_nan=False)] = Field(
+        description="d(mu)/mu per unit (Fz - Fz0)/Fz0 (negative: grip coefficient falls with load)"
+    )
+    nominal_load: PositiveFloat = Field(description="Fz0 [N]")
+    b_x: PositiveFloat
+    c_x: PositiveFloat
+    e_x: Annotated[float, Field(le=1.0, allow_inf_nan=False)]
+    b_y: PositiveFloat
+    c_y: PositiveFloat
+    e_y: Annotated[float, Field(le=1.0, allow_inf_nan=False)]
+
+
+TyreSpec = Annotated[Union[ThesisTyreSpec, MagicFormulaTyreSpec], Field(discriminator="model")]
+
+
+class TorqueCurveSpec(Spec):
+    rpm: list[NonNegativeFloat] = Field(min_length=2)
+    torque: list[NonNegativeFloat] = Field(min_length=2, description="full-throttle torque [N m]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "TorqueCurveSpec":
+        if len(self.rpm) != len(self.torque):
+            raise ValueError(
+                f"rpm and torque need the same number of points (got {len(self.rpm)} and {len(self.torque)})"
+            )
+        for i in range(1, len(self.rpm)):
+            if not self.rpm[i] > self.rpm[i - 1]:
+                raise ValueError(
+                    f"rpm must increase strictly; rpm[{i}] = {self.rpm[i]} follows {self.rpm[i - 1]}"
+                )
+        return self
+
+
+class PowertrainSpec(Spec):
+    torque_curve: TorqueCurveSpec
+    rev_limit_rpm: PositiveFloat
+    clutch_rpm: NonNegativeFloat = Field(
+        description="idle / slipper-clutch speed: the engine never turns slower than this [rpm]"
+    )
+    engine_inertia: NonNegativeFloat = Field(0.0, description="crank-side rotating inertia [kg m^2]")
+    gear_ratios: list[PositiveFloat] = Field(min_length=1, max_length=8)
+    final_drive: PositiveFloat
+    upshift_rpm: PositiveFloat
+    downshift_target_rpm: PositiveFloat
+    shift_time: NonNegativeFloat = Field(0.0, description="torque interruption per shift [s]")
+    efficiency: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+    driven_axle: Literal["rear", "front", "all"] = "rear"
+    fuel_consumption: NonNegativeFloat = Field(
+        0.0, description="fuel burnt per unit of engine work [kg/J] (about 8e-8 for a 600 cc engine)"
+    )
+
+    @field_validator("gear_ratios")
+    @classmethod
+    def _decreasing(cls, v: list[float]) -> list[float]:
+        for i in range(1, len(v)):
+            if not v[i] < v[i - 1]:
+                raise ValueError(f"gear ratios must decrease from first to top gear; gear {i + 1} = {v[i]} follows {v[i - 1]}")
+        return v
+
+    @model_validator(mode="after")
+    def _shift_points(self) -> "PowertrainSpec":
+        if self.upshift_rpm > self.rev_limit_rpm:
+            raise ValueError(f"upshift_rpm {self.upshift_rpm} is above rev_limit_rpm {self.rev_limit_rpm}")
+        if self.downshift_target_rpm >= self.upshift_rpm:
+            raise ValueError(
+                f"downshift_target_rpm {self.downshift_target_rpm} must be below upshift_rpm {self.upshift_rpm}"
+            )
+        if self.torque_curve.rpm[-1] < self.rev_limit_rpm * 0.5:
+            raise ValueError("the torque curve ends below half the rev limit; extend torque_curve.rpm")
+        return self
+
+
+class BrakeSpec(Spec):
+    max_torque: PositiveFloat = Field(description="total brake torque at full pedal, all four wheels [N m]")
+    bias_front: Fraction = Field(description="front share of the brake torque")
+
+
+class AeroSpec(Spec):
+    drag_coefficient: NonNegativeFloat
+    frontal_area: NonNegativeFloat
+    air_density: PositiveFloat = 1.225
+    downforce_front: Optional[NonNegativeFloat] = Field(None, description="front-axle downforce per (m/s)^2 [N s^2/m^2]")
+    downforce_rear: Optional[NonNegativeFloat] = Field(None, description="rear-axle downforce per (m/s)^2 [N s^2/m^2]")
+    cl_area: Optional[NonNegativeFloat] = Field(None, description="lift coefficient x area, positive = downforce [m^2]")
+    centre_of_pressure: Optional[Fraction] = Field(None, description="front-axle share of the downforce")
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "AeroSpec":
+        per_axle = self.downforce_front is not None or self.downforce_rear is not None
+        cla = self.cl_area is not None or self.centre_of_pressure is not None
+        if per_axle and cla:
+            raise ValueError("give either downforce_front/downforce_rear or cl_area/centre_of_pressure, not both")
+        if per_axle and (self.downforce_front is None or self.downforce_rear is None):
+            raise ValueError("downforce_front and downforce_rear go together")
+        if cla and (self.cl_area is None or self.centre_of_pressure is None):
+            raise ValueError("cl_area and centre_of_pressure go together")
+        return self
+
+    def axle_downforce(self) -> tuple[float, float]:
+        """Downforce per (m/s)^2 at the front and rear axle [N s^2/m^2]."""
+        if self.cl_area is not None:
+            k = 0.5 * self.air_density * self.cl_area
+            return k * self.centre_of_pressure, k * (1.0 - self.centre_of_pressure)
+        return (self.downforce_front or 0.0), (self.downforce_rear or 0.0)
+
+
+class SlipLimiterSpec(Spec):
+    model: Literal["exponential", "linear", "off"] = "exponential"
+    max_slip_deg: PositiveFloat = 8.0
+    aggression: NonNegativeFloat = Field(
+        description="exponential: exponent x 50; linear: percent of pedal released per degree of over-slip"
+    )
+
+
+class DriverSpec(Spec):
+    traction_control: SlipLimiterSpec
+    anti_lock: SlipLimiterSpec
+    counter_steer_gain: NonNegativeFloat = Field(0.7, description="steer against the drift rate [s]")
+    max_steer_deg: PositiveFloat = 40.0
+    max_steer_rate_deg_s: PositiveFloat = 360.0
+    preview_time: PositiveFloat = Field(0.5, description="pure-pursuit look-ahead time [s]")
+    min_preview: PositiveFloat = Field(3.0, description="shortest look-ahead distance [m]")
+    speed_gain: PositiveFloat = Field(0.5, description="throttle/brake per m/s of speed error [s/m]")
+
+
+class VehicleSpec(Spec):
+    name: str
+    source: str = Field("", description="where the numbers come from")
+    mass: MassSpec
+    cg: CGSpec
+    geometry: GeometrySpec
+    inertia: InertiaSpec
+    suspension: SuspensionSpec
+    tyre: TyreSpec
+    powertrain: PowertrainSpec
+    brakes: BrakeSpec
+    aero: AeroSpec
+    driver: DriverSpec
+
+    @model_validator(mode="after")
+    def _cg_inside(self) -> "VehicleSpec":
+        L = self.geometry.wheelbase
+        if not self.cg.x < L:
+            raise ValueError(f"cg.x = {self.cg.x} m puts the CG outside the wheelbase (0 < cg.x < {L} m)")
+        half = 0.5 * min(self.geometry.track_front, self.geometry.track_rear)
+        if abs(self.cg.y) >= half:
+            raise ValueError(f"cg.y = {self.cg.y} m is outside the track (|cg.y| < {half} m)")
+        return self
+
+
+# --------------------------------------------------------------------------------------------
+# Scene
+# --------------------------------------------------------------------------------------------
+class RoadSpec(Spec):
+    profile: Literal["flat", "step", "sine", "iso8608"] = "flat"
+    input: Literal["space", "time"] = Field(
+        "space", description="space: height by distance along the path; time: a post rig under a standing car"
+    )
+    sides: Literal["both", "left", "right"] = "both"
+    height: FiniteFloat = Field(0.0, description="step height or sine amplitude [m]")
+    at: NonNegativeFloat = Field(0.0, description="step position [m] (space) or time [s] (time)")
+    wavelength: PositiveFloat = Field(1.0, description="sine wavelength [m] (space input)")
+    frequency: PositiveFloat = Field(1.0, description="sine frequency [Hz] (time input)")
+    roughness_class: Literal["A", "B", "C", "D", "E", "F", "G", "H"] = "A"
+    seed: int = Field(0, ge=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> "RoadSpec":
+        if self.profile == "iso8608" and self.input != "space":
+            raise ValueError("iso8608 roughness is a profile in space: use input: space")
+        return self
+
+
+ExitKind = Literal["distance", "x_above", "y_above", "y_below", "speed_below", "time", "path"]
+
+
+class ExitSpec(Spec):
+    kind: ExitKind
+    value: FiniteFloat
+
+
+class SectorSpec(Spec):
+    """One piece of a manoeuvre: what the driver aims for, and when it is over."""
+
+    steer: Literal["line", "fixed", "path"] = Field(
+        description="line: hold the line y = y_target with gain line_gain; fixed: a fixed road-wheel angle; "
+        "path: pure-pursuit on the scene's path"
+    )
+    y_target: FiniteFloat = 0.0
+    line_gain: NonNegativeFloat = Field(0.01, description="steer per metre of lateral offset [rad/m]")
+    steer_deg: FiniteFloat = 0.0
+    yaw_limit_deg: Optional[PositiveFloat] = Field(
+        None, description="fixed steer: once |yaw| passes this, hold yaw at it instead"
+    )
+    counter_steer: bool = True
+    throttle: Fraction = 0.0
+    brake: Fraction = 0.0
+    speed: Optional[NonNegativeFloat] = Field(None, description="hold this speed [m/s] instead of open pedals")
+    speed_ramp: FiniteFloat = Field(0.0, description="change of the held speed per second [m/s^2]")
+    follow_speed_plan: bool = Field(False, description="take the target speed from the path's speed plan")
+    exit: ExitSpec
+
+    @model_validator(mode="after")
+    def _check(self) -> "SectorSpec":
+        if self.follow_speed_plan and self.steer != "path":
+            raise ValueError("follow_speed_plan needs steer: path")
+        return self
+
+
+class CircleSpec(Spec):
+    radius: PositiveFloat
+    direction: Literal["left", "right"] = "left"
+
+
+class ManoeuvreSpec(Spec):
+    initial_speed: NonNegativeFloat = 0.0
+    sectors: list[SectorSpec] = Field(min_length=1, max_length=32)
+    circle: Optional[CircleSpec] = Field(None, description="the path for steer: path (a constant radius)")
+    hold_still: bool = Field(False, description="post-rig test: the car is held in place (no planar motion)")
+
+
+class LimitsSpec(Spec):
+    max_time: PositiveFloat = Field(description="timeout: a vehicle still running then is flagged [s]")
+    spin_drift_deg: PositiveFloat = 60.0
+    max_speed: PositiveFloat = 150.0
+    max_yaw_rate: PositiveFloat = 10.0
+    lift_off_time: PositiveFloat = Field(2.0, description="a wheel off the ground this long is a divergence [s]")
+
+
+class SceneSpec(Spec):
+    name: str
+    description: str = ""
+    vehicle: str = Field(description="vehicle YAML file, relative to this scene's folder")
+    dt: Annotated[float, Field(gt=0, le=0.02, allow_inf_nan=False)] = 0.001
+    road: RoadSpec = RoadSpec()
+    manoeuvre: ManoeuvreSpec
+    limits: LimitsSpec
+    trace_hz: PositiveFloat = 100.0
+    response: Optional[Literal["step_steer"]] = Field(
+        None, description="extra metrics from the recorded response (step_steer: ISO 7401 yaw-rate response)"
+    )
+    metrics: list[str] = Field(
+        default_factory=lambda: list(DEFAULT_METRICS), description="metrics shown in tables and reports"
+    )
+
+    @field_validator("metrics")
+    @classmethod
+    def _known_metrics(cls, v: list[str]) -> list[str]:
+        import difflib
+
+        for name in v:
+            if name not in ALL_METRICS:
+                close = difflib.get_close_matches(name, ALL_METRICS, n=1)
+                hint = f" (did you mean '{close[0]}'?)" if close else ""
+                raise ValueError(f"unknown metric '{name}'{hint}")
+        return v
+
+    @field_validator("dt")
+    @classmethod
+    def _dt(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("dt must be finite")
+        return v

@@ -1,0 +1,330 @@
+"""Device batches: Taichi initialisation, field allocation, the rollout kernel, upload and download.
+
+One ``Batch`` holds up to ``capacity`` independent vehicles (structure-of-arrays struct fields) that
+share a scene's program (sectors, road, path). The rollout kernel loops over vehicles in parallel and
+over time inside each vehicle, so a vehicle's state lives in registers for a whole launch; a launch
+covers ``chunk_steps`` steps and the host only looks in between launches (progress, completion).
+
+Compilation is the expensive part of Taichi, so: model structure is a per-vehicle runtime switch
+(one kernel serves every scene and vehicle), batches come in a few capacity sizes and are cached,
+unused lanes are parked, traces travel as ndarrays (any length without recompiling), and all host
+transfers go through one packed upload and one packed download kernel.
+"""
+
+import math
+import os
+
+import numpy as np
+import taichi as ti
+
+from ..model.common import OK, RUNNING
+from ..model.road import N_BANDS, road_heights
+from ..model.step import check_status, step_lane, update_metrics
+from .params import PathArrays
+from .types import (
+    METRIC_MEMBERS,
+    PARAM_MEMBERS,
+    STATE_MEMBERS,
+    TRACE_CHANNELS,
+    DeviceTypes,
+    layout,
+    make_types,
+)
+
+STATUS_NAMES = {0: "running", 1: "ok", 2: "diverged", 3: "diverged", 4: "diverged", 5: "spun",
+                6: "off_track", 7: "timeout"}
+STATUS_MESSAGES = {
+    0: "still running at the end of the scene",
+    1: "",
+    2: "diverged: the state became NaN/inf",
+    3: "diverged: runaway state (speed, yaw rate, roll, pitch or heave beyond its limit)",
+    4: "diverged: a wheel stayed off the ground beyond limits.lift_off_time",
+    5: "spun: drift angle beyond limits.spin_drift_deg",
+    6: "left the track",
+    7: "timeout: limits.max_time reached before the scene ended",
+}
+N_SECTORS = 32
+PARAM_LAYOUT, PARAM_WIDTH = layout(PARAM_MEMBERS)
+STATE_LAYOUT, STATE_WIDTH = layout(STATE_MEMBERS)
+METRIC_LAYOUT, METRIC_WIDTH = layout({k: "real" for k in METRIC_MEMBERS})
+N_CHANNELS = len(TRACE_CHANNELS)
+
+_RUNTIME: dict = {}
+
+
+def ensure_init(arch: str = "cpu", fp: str = "f32") -> DeviceTypes:
+    """Initialise Taichi once per (arch, fp); a change re-initialises (and drops every batch)."""
+    key = (arch, fp)
+    if _RUNTIME.get("key") == key:
+        return _RUNTIME["types"]
+    archs = {"cpu": ti.cpu, "cuda": ti.cuda, "vulkan": ti.vulkan, "gpu": ti.gpu}
+    if arch not in archs:
+        raise ValueError(f"arch must be one of {', '.join(archs)}, got {arch!r}")
+    if fp not in ("f32", "f64"):
+        raise ValueError(f"fp must be f32 or f64, got {fp!r}")
+    real = ti.f32 if fp == "f32" else ti.f64
+    cache = os.environ.get("TI_VEHSIM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ti_vehsim"))
+    ti.init(arch=archs[arch], default_fp=real, offline_cache=True, offline_cache_file_path=cache,
+            log_level=ti.WARN, fast_math=False, unrolling_limit=0)
+    if arch != "cpu" and ti.lang.impl.current_cfg().arch == ti.x64:
+        raise RuntimeError(f"arch {arch} was asked for but Taichi fell back to the CPU (no such device here)")
+    types = make_types(real)
+    _RUNTIME.clear()
+    _RUNTIME.update(key=key, types=types, batches={})
+    return types
+
+
+@ti.data_oriented
+class _PathFields:
+    def __init__(self, real, n: int) -> None:
+        self.x = ti.field(real, shape=n)
+        self.y = ti.field(real, shape=n)
+        self.v = ti.field(real, shape=n)
+        self.w = ti.field(real, shape=n)
+        self.n = ti.field(ti.i32, shape=())
+        self.ds = ti.field(real, shape=())
+        self.length = ti.field(real, shape=())
+        self.closed = ti.field(ti.i32, shape=())
+        self.capacity = n
+
+
+@ti.data_oriented
+class _RoadFields:
+    def __init__(self, real) -> None:
+        self.at = ti.field(real, shape=())
+        self.frequency = ti.field(real, shape=())
+        self.wavelength = ti.field(real, shape=())
+        self.band_amp = ti.field(real, shape=N_BANDS)
+        self.band_n = ti.field(real, shape=N_BANDS)
+        self.side_mask = ti.Vector.field(4, real, shape=())
+
+
+@ti.func
+def _trace_frame(s):
+    """The trace vector of one state (order: ``TRACE_CHANNELS``)."""
+    return ti.Vector([
+        s.t, s.x, s.y, s.yaw, s.z, s.vz, s.roll, s.roll_rate, s.pitch, s.pitch_rate, s.vx, s.vy,
+        ti.sqrt(s.vx * s.vx + s.vy * s.vy), s.yaw_rate, s.ax, s.ay, s.steer, s.throttle, s.brake,
+        s.gear * 1.0, s.rpm, s.distance, s.lateral_error, s.fuel,
+        s.fz[0], s.fz[1], s.fz[2], s.fz[3], s.fx[0], s.fx[1], s.fx[2], s.fx[3],
+        s.fy[0], s.fy[1], s.fy[2], s.fy[3], s.omega[0], s.omega[1], s.omega[2], s.omega[3],
+        s.spin[0], s.spin[1], s.spin[2], s.spin[3], s.zu[0], s.zu[1], s.zu[2], s.zu[3],
+        s.vzu[0], s.vzu[1], s.vzu[2], s.vzu[3], s.zr[0], s.zr[1], s.zr[2], s.zr[3],
+        s.slip_angle[0], s.slip_angle[1], s.slip_angle[2], s.slip_angle[3],
+        s.slip_ratio[0], s.slip_ratio[1], s.slip_ratio[2], s.slip_ratio[3],
+    ])
+
+
+@ti.data_oriented
+class Batch:
+    """Up to ``capacity`` vehicles on the device, allocated once and reused for every chunk."""
+
+    def __init__(self, types: DeviceTypes, capacity: int, n_path: int) -> None:
+        self.types = types
+        self.capacity = capacity
+        self.params = types.params.field(shape=capacity, layout=ti.Layout.SOA)
+        self.state = types.state.field(shape=capacity, layout=ti.Layout.SOA)
+        self.metrics = types.metrics.field(shape=capacity, layout=ti.Layout.SOA)
+        self.sectors = types.sector.field(shape=N_SECTORS, layout=ti.Layout.SOA)
+        self.path = _PathFields(types.real, n_path)
+        self.road = _RoadFields(types.real)
+        self.n_active = 0
+        self._no_traces = np.zeros((1, 1, N_CHANNELS), dtype=np.float64)
+        self._traces = self._no_traces
+
+    # --- kernels ---------------------------------------------------------------------------------
+    @ti.kernel
+    def _k_upload(self, P: ti.types.ndarray(), S: ti.types.ndarray(), n: ti.i32):
+        for i in range(self.capacity):
+            if i < n:
+                for name, off, width, is_int in ti.static(PARAM_LAYOUT):
+                    _unpack(ti.static(getattr(self.params, name)), P, i, off, width, is_int)
+                for name, off, width, is_int in ti.static(STATE_LAYOUT):
+                    _unpack(ti.static(getattr(self.state, name)), S, i, off, width, is_int)
+                for name, off, width, is_int in ti.static(METRIC_LAYOUT):
+                    ti.static(getattr(self.metrics, name))[i] = 0.0
+                self.metrics.min_wheel_load[i] = 1e30
+            else:
+                self.state.status[i] = OK  # a parked lane: never stepped
+                self.params.trace_slot[i] = -1
+
+    @ti.kernel
+    def _k_reset(self, traces: ti.types.ndarray()):
+        for i in range(self.capacity):
+            p = self.params[i]
+            s = self.state[i]
+            if s.status == RUNNING:
+                s.zr_prev = road_heights(s.distance, s.t, p.xc, p.seed, p.road_height, self.road,
+                                         p.road_profile, p.road_time)
+                s.zr = s.zr_prev
+                s.fz = p.ft0
+                s.n_trace = 0
+                if p.trace_slot >= 0:
+                    _record(traces, p.trace_slot, s)
+                    s.n_trace = 1
+                self.state[i] = s
+
+    @ti.kernel
+    def _k_run(self, n_steps: ti.i32, traces: ti.types.ndarray()):
+        for i in range(self.capacity):
+            s = self.state[i]
+            m = self.metrics[i]
+            for _ in range(n_steps):
+                if s.status != RUNNING:
+                    break
+                contact = step_lane(self.params[i], s, self.sectors, self.path, self.road)
+                check_status(self.params[i], s, contact, self.path)
+                update_metrics(self.params[i], s, m, self.path)
+                s.step += 1
+                slot = self.params[i].trace_slot
+                if slot >= 0:
+                    if s.step % self.params[i].trace_every == 0 or s.status != RUNNING:
+                        _record(traces, slot, s)
+                        s.n_trace += 1
+            self.state[i] = s
+            self.metrics[i] = m
+
+    @ti.kernel
+    def _k_running(self) -> ti.i32:
+        n = 0
+        for i in range(self.capacity):
+            if self.state.status[i] == RUNNING:
+                n += 1
+        return n
+
+    @ti.kernel
+    def _k_download(self, S: ti.types.ndarray(), M: ti.types.ndarray(), n: ti.i32):
+        for i in range(n):
+            for name, off, width, is_int in ti.static(STATE_LAYOUT):
+                _pack(ti.static(getattr(self.state, name)), S, i, off, width)
+            for name, off, width, is_int in ti.static(METRIC_LAYOUT):
+                _pack(ti.static(getattr(self.metrics, name)), M, i, off, width)
+
+    # --- host side -----------------------------------------------------------------------------
+    def upload(self, params: np.ndarray, state: np.ndarray, sectors: dict, road: dict, path: PathArrays,
+               n_slots: int, n_trace: int) -> None:
+        n = params.shape[0]
+        if n > self.capacity:
+            raise ValueError(f"{n} vehicles do not fit a batch of {self.capacity}")
+        self.n_active = n
+        sec = np.zeros((N_SECTORS, len(sectors)))
+        for j, name in enumerate(sectors):
+            sec[: len(sectors[name]), j] = sectors[name]
+        for j, name in enumerate(sectors):
+            col = sec[:, j]
+            getattr(self.sectors, name).from_numpy(col.astype(np.int32) if name in _INT_SECTOR else col)
+        r = self.road
+        r.at[None], r.frequency[None], r.wavelength[None] = road["at"], road["frequency"], road["wavelength"]
+        r.band_amp.from_numpy(road["band_amp"])
+        r.band_n.from_numpy(road["band_n"])
+        r.side_mask[None] = road["side_mask"].tolist()
+        pf = self.path
+        k = len(path.x)
+        if k > pf.capacity:
+            raise ValueError(f"path has {k} stations, batch was allocated for {pf.capacity}")
+        for name in ("x", "y", "v", "w"):
+            arr = np.zeros(pf.capacity)
+            arr[:k] = getattr(path, name)
+            getattr(pf, name).from_numpy(arr)
+        pf.n[None], pf.ds[None], pf.length[None], pf.closed[None] = k, path.ds, path.length, int(path.closed)
+        self._traces = (np.zeros((n_slots, n_trace, N_CHANNELS)) if n_slots > 0 else self._no_traces)
+        self._k_upload(np.ascontiguousarray(params, dtype=np.float64),
+                       np.ascontiguousarray(state, dtype=np.float64), n)
+        self._k_reset(self._traces)
+
+    def run(self, max_steps: int, chunk_steps: int = 4000, on_chunk=None) -> None:
+        """Launch chunks until every vehicle has stopped or ``max_steps`` steps were taken."""
+        done = 0
+        while done < max_steps:
+            k = min(chunk_steps, max_steps - done)
+            self._k_run(k, self._traces)
+            done += k
+            running = self._k_running()
+            if on_chunk is not None:
+                on_chunk(done, running)
+            if running == 0:
+                break
+
+    def download(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+        n = self.n_active
+        S = np.zeros((max(n, 1), STATE_WIDTH))
+        M = np.zeros((max(n, 1), METRIC_WIDTH))
+        self._k_download(S, M, n)
+        return unpack_host(M[:n], METRIC_LAYOUT), unpack_host(S[:n], STATE_LAYOUT), self._traces
+
+
+_INT_SECTOR = {"steer_mode", "counter", "plan", "exit_kind"}
+
+
+@ti.func
+def _unpack(f: ti.template(), A: ti.template(), i, off: ti.template(), width: ti.template(),
+            is_int: ti.template()):
+    if ti.static(width == 0):
+        if ti.static(is_int):
+            f[i] = ti.cast(A[i, off], ti.i32)
+        else:
+            f[i] = A[i, off]
+    else:
+        for c in ti.static(range(width)):
+            f[i][c] = A[i, off + c]
+
+
+@ti.func
+def _pack(f: ti.template(), A: ti.template(), i, off: ti.template(), width: ti.template()):
+    if ti.static(width == 0):
+        A[i, off] = ti.cast(f[i], ti.f64)
+    else:
+        for c in ti.static(range(width)):
+            A[i, off + c] = ti.cast(f[i][c], ti.f64)
+
+
+@ti.func
+def _record(traces: ti.template(), slot, s):
+    k = s.n_trace
+    if k < traces.shape[1]:
+        vals = _trace_frame(s)
+        for c in ti.static(range(N_CHANNELS)):
+            traces[slot, k, c] = vals[c]
+
+
+def pack_host(rows: dict[str, np.ndarray], lay: list, width: int, n: int) -> np.ndarray:
+    """Stacked per-member arrays -> one (n, width) float64 matrix in ``lay`` order."""
+    out = np.zeros((n, width))
+    for name, off, w, _ in lay:
+        a = np.asarray(rows[name], dtype=np.float64)
+        if w == 0:
+            out[:, off] = a
+        else:
+            out[:, off:off + w] = a.reshape(n, w)
+    return out
+
+
+def unpack_host(A: np.ndarray, lay: list) -> dict[str, np.ndarray]:
+    out = {}
+    for name, off, w, is_int in lay:
+        if w == 0:
+            out[name] = A[:, off].astype(np.int64) if is_int else A[:, off].copy()
+        else:
+            out[name] = A[:, off:off + w].copy()
+    return out
+
+
+def capacity_for(n: int) -> int:
+    """Batch sizes come in a few buckets so a process compiles the kernel only a few times."""
+    for cap in (64, 1024, 4096, 16384):
+        if n <= cap:
+            return cap
+    return 1 << math.ceil(math.log2(n))
+
+
+def get_batch(types: DeviceTypes, n_lanes: int, n_path: int) -> Batch:
+    """A cached batch that fits (new fields mean recompiling, so reuse them)."""
+    cache: dict = _RUNTIME.setdefault("batches", {})
+    cap = capacity_for(n_lanes)
+    path_cap = 512 if n_path <= 512 else 1 << math.ceil(math.log2(n_path))
+    key = (cap, path_cap)
+    b = cache.get(key)
+    if b is None:
+        b = Batch(types, cap, path_cap)
+        cache[key] = b
+    return b

@@ -1,0 +1,275 @@
+"""One time step of one vehicle: the single composition of all subsystems.
+
+Order within a step (all forces from the state at the start of the step):
+road -> tyre loads -> wheel kinematics and slips -> tyre forces -> driver (targets, steer rate,
+traction control / anti-lock) -> powertrain and brakes -> wheel spin (linearly implicit in the tyre's
+longitudinal stiffness, brakes as Coulomb friction that never drives a wheel backwards) -> aero ->
+planar chassis (semi-implicit Euler) -> ride (implicit midpoint) -> sector program and checks.
+"""
+
+import taichi as ti
+
+from . import common as c
+from .common import G, RPM, atan, clamp
+from .driver import (
+    EXIT_PATH,
+    STEER_PATH,
+    drift_angle,
+    path_track,
+    rate_limit,
+    sector_exit_value,
+    sector_targets,
+    slip_limit,
+)
+from .powertrain import engine_torque, gear_ratio, next_gear, wheel_rpm
+from .road import road_heights
+from .tyre import slips, tyre_forces
+from .vertical import ride_step, tyre_load
+
+
+@ti.func
+def plan_speed_at(path: ti.template(), idx, speed, preview_time):
+    """Target speed from the path's speed plan, looked up one reaction time ahead."""
+    steps = ti.cast(speed * preview_time / path.ds[None], ti.i32)
+    n = path.n[None]
+    k = idx + steps
+    if path.closed[None] != 0:
+        k = k % n
+    else:
+        k = ti.min(k, n - 1)
+    return path.v[k]
+
+
+@ti.func
+def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: ti.template(), road: ti.template()):
+    dt = p.dt
+    speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+
+    # --- road and tyre loads ------------------------------------------------------------------
+    zr = road_heights(s.distance, s.t, p.xc, p.seed, p.road_height, road, p.road_profile, p.road_time)
+    zr_dot = (zr - s.zr_prev) / dt
+    fz, contact = tyre_load(p, s.zu, s.vzu, zr, zr_dot)
+
+    # --- wheel kinematics: contact-patch velocity in each wheel's frame -------------------------
+    steer_w = ti.Vector([s.steer, s.steer, 0.0, 0.0])
+    cs_w = ti.cos(steer_w)
+    sn_w = ti.sin(steer_w)
+    u_b = s.vx - s.yaw_rate * p.yc
+    v_b = s.vy + s.yaw_rate * p.xc
+    u_w = u_b * cs_w + v_b * sn_w
+    v_w = -u_b * sn_w + v_b * cs_w
+    sx, sy = slips(u_w, v_w, s.omega, p.radius)
+    fx_w, fy_w, kx = tyre_forces(sx, sy, fz, p)
+    if p.hold_still != 0:
+        fx_w *= 0.0
+        fy_w *= 0.0
+    slip_eq_deg = ti.Vector([0.0, 0.0, 0.0, 0.0])
+    for w in ti.static(range(4)):
+        slip_eq_deg[w] = atan(ti.sqrt(sx[w] * sx[w] + sy[w] * sy[w])) / c.DEG
+
+    # --- driver ---------------------------------------------------------------------------------
+    sec = sectors[s.sector]
+    t_in = s.t - s.t_sector
+    exit_prev = sector_exit_value(sec.exit_kind, s, speed, t_in)
+    drift = drift_angle(s.vx, s.vy, speed)
+    drift_rate = (drift - s.drift_prev) / dt
+    v_plan = 0.0
+    if p.has_path != 0:
+        v_plan = plan_speed_at(path, s.path_idx, speed, p.preview_time)
+    steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan)
+    steer = rate_limit(s.steer, steer_t, p.max_steer, p.steer_rate, dt)
+    tc_slip = (slip_eq_deg * p.driven).max()
+    abs_slip = ti.max(ti.max(slip_eq_deg[0], slip_eq_deg[1]), ti.max(slip_eq_deg[2], slip_eq_deg[3]))
+    throttle = slip_limit(throttle_t, tc_slip, p.tc_model, p.tc_slip, p.tc_aggr)
+    brake = slip_limit(brake_t, abs_slip, p.abs_model, p.abs_slip, p.abs_aggr)
+    if p.hold_still != 0:
+        throttle = 0.0
+        brake = 1.0
+        steer = 0.0
+
+    # --- powertrain and brakes --------------------------------------------------------------------
+    rpm_w = wheel_rpm(p, s.omega) * gear_ratio(p, s.gear)
+    shifting = s.shift_timer > 0.0
+    t_eng, rpm = engine_torque(p, rpm_w, throttle, shifting)
+    ratio = gear_ratio(p, s.gear)
+    t_drive = p.driven * (t_eng * ratio * p.eff / p.n_driven)
+    inertia = ti.Vector([p.iw, p.iw, p.iw, p.iw])
+    if rpm_w >= p.clutch_rpm:  # clutch engaged: the engine's inertia rides on the driven wheels
+        inertia += p.driven * (p.i_engine * ratio * ratio / p.n_driven)
+    t_friction = brake * p.tb + p.t_bear
+
+    # --- wheel spin -----------------------------------------------------------------------------
+    omega = s.omega
+    if p.hold_still == 0:
+        for w in ti.static(range(4)):
+            d = ti.max(ti.max(ti.abs(s.omega[w] * p.radius), ti.abs(u_w[w])), c.V_LOW)
+            stiff = p.radius * p.radius * kx[w] / d  # d(R Fx)/d(omega), secant: never negative
+            w_free = s.omega[w] + dt * (t_drive[w] - p.radius * fx_w[w]) / inertia[w] / (1.0 + dt * stiff / inertia[w])
+            dw = dt * t_friction[w] / inertia[w]
+            if ti.abs(w_free) <= dw:
+                omega[w] = 0.0
+            else:
+                omega[w] = w_free - dw * (1.0 if w_free > 0.0 else -1.0)
+    else:
+        omega *= 0.0
+
+    # --- aero -----------------------------------------------------------------------------------
+    u_air = s.vx
+    drag = p.k_drag * u_air * ti.abs(u_air)
+    df_f = p.k_df_f * u_air * u_air
+    df_r = p.k_df_r * u_air * u_air
+
+    # --- planar chassis -------------------------------------------------------------------------
+    fx_b = fx_w * cs_w - fy_w * sn_w
+    fy_b = fx_w * sn_w + fy_w * cs_w
+    mass = p.m_dry + s.fuel
+    fx_tot = fx_b.sum() - drag
+    fy_tot = fy_b.sum()
+    mz = (p.xc * fy_b - p.yc * fx_b).sum()
+    ax = fx_tot / mass
+    ay = fy_tot / mass
+    dist_prev = s.distance
+    if p.hold_still == 0:
+        s.vx += dt * (ax + s.yaw_rate * s.vy)
+        s.vy += dt * (ay - s.yaw_rate * s.vx)
+        s.yaw_rate += dt * mz / p.iz
+        cy = ti.cos(s.yaw)
+        sy_ = ti.sin(s.yaw)
+        s.x += dt * (s.vx * cy - s.vy * sy_)
+        s.y += dt * (s.vx * sy_ + s.vy * cy)
+        s.yaw += dt * s.yaw_rate
+        s.distance += dt * ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+
+    # --- ride -----------------------------------------------------------------------------------
+    m_sprung = p.m_s + s.fuel
+    share = m_sprung / mass  # the part of the tyre forces that accelerates the sprung mass
+    f_lx = share * fx_tot + drag  # drag acts on the body directly, at the CG height
+    f_ly = share * fy_tot
+    a = p.xc[0]
+    b = -p.xc[2]
+    f_body = ti.Vector([-(df_f + df_r) + (p.fuel0 - s.fuel) * G,
+                        p.cg_h * f_ly,
+                        -p.cg_h * f_lx + a * df_f - b * df_r])
+    ride_step(p, s, contact, zr, zr_dot, f_body, m_sprung, dt)
+
+    # --- bookkeeping ----------------------------------------------------------------------------
+    s.spin += dt * omega
+    s.omega = omega
+    s.zr_prev = zr
+    s.steer = steer
+    s.drift_prev = drift
+    s.shift_timer = ti.max(s.shift_timer - dt, 0.0)
+    if not shifting:
+        gear = next_gear(p, s.gear, rpm_w)
+        if gear != s.gear:
+            s.gear = gear
+            s.shift_timer = p.shift_time
+    s.fuel = ti.max(s.fuel - p.fuel_rate * ti.max(t_eng, 0.0) * rpm / RPM * dt, 0.0)
+    s.t += dt
+    s.throttle = throttle
+    s.brake = brake
+    s.rpm = rpm
+    s.ax = ax
+    s.ay = ay
+    s.fz = fz
+    s.fx = fx_w
+    s.fy = fy_w
+    s.slip_ratio = sx
+    s.slip_angle = ti.atan2(-v_w, ti.max(ti.abs(u_w), c.V_LOW))
+    s.zr = zr
+
+    # --- path tracking and the sector program -----------------------------------------------------
+    if p.has_path != 0:
+        idx, lateral = path_track(path, s.path_idx, s.x, s.y)
+        n = path.n[None]
+        if path.closed[None] != 0:
+            if idx >= n:
+                idx -= n
+                s.laps += 1
+            elif idx < 0:
+                idx += n
+                s.laps -= 1
+        s.path_idx = idx
+        s.path_s = path.ds[None] * idx + path.length[None] * s.laps
+        s.lateral_error = lateral
+    new_speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+    exit_now = sector_exit_value(sec.exit_kind, s, new_speed, s.t - s.t_sector)
+    if exit_now > sec.exit_value:
+        frac = clamp((sec.exit_value - exit_prev) / ti.max(exit_now - exit_prev, 1e-12), 0.0, 1.0)
+        t_cross = s.t - dt + frac * dt
+        if s.sector + 1 >= p.n_sectors:
+            s.status = c.OK
+            s.status_time = t_cross
+        else:
+            s.sector += 1
+            s.t_sector = t_cross
+    return contact
+
+
+@ti.func
+def check_status(p: ti.template(), s: ti.template(), contact, path: ti.template()):
+    """Flag a vehicle whose state has left the physical: it stops integrating, keeping its metrics."""
+    st = s.status
+    finite = True
+    for v in ti.static([s.vx, s.vy, s.yaw_rate, s.z, s.roll, s.pitch, s.x, s.y]):
+        if not (ti.abs(v) < 1e20):  # NaN compares false
+            finite = False
+    for w in ti.static(range(4)):
+        if not (ti.abs(s.omega[w]) < 1e20 and ti.abs(s.zu[w]) < 1e20):
+            finite = False
+    speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+    for w in ti.static(range(4)):
+        if contact[w] > 0.5:
+            s.lift_timer[w] = 0.0
+        else:
+            s.lift_timer[w] += p.dt
+    if not finite:
+        st = c.DIVERGED
+    elif (speed > p.max_speed or ti.abs(s.yaw_rate) > p.max_yaw_rate or ti.abs(s.roll) > 0.5
+          or ti.abs(s.pitch) > 0.5 or ti.abs(s.z) > 0.5):
+        st = c.RUNAWAY
+    elif s.lift_timer.max() > p.lift_time:
+        st = c.LIFT_OFF
+    elif speed > 3.0 and ti.abs(drift_angle(s.vx, s.vy, speed)) > p.spin_limit:
+        st = c.SPUN
+    elif st == c.RUNNING and s.t >= p.max_time:
+        st = c.TIMEOUT
+    if p.has_path != 0:
+        if st == c.RUNNING and ti.abs(s.lateral_error) > 0.5 * path.w[s.path_idx] + p.off_track_margin:
+            st = c.OFF_TRACK
+    if st != s.status:
+        s.status = st
+        s.status_time = s.t
+
+
+@ti.func
+def update_metrics(p: ti.template(), s: ti.template(), m: ti.template(), path: ti.template()):
+    speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+    m.distance = s.distance
+    m.top_speed = ti.max(m.top_speed, speed)
+    m.max_lateral_accel = ti.max(m.max_lateral_accel, ti.abs(s.ay))
+    m.max_longitudinal_accel = ti.max(m.max_longitudinal_accel, s.ax)
+    m.max_braking_decel = ti.max(m.max_braking_decel, -s.ax)
+    m.min_wheel_load = ti.min(m.min_wheel_load, s.fz.min())
+    m.max_wheel_load = ti.max(m.max_wheel_load, s.fz.max())
+    m.max_roll = ti.max(m.max_roll, ti.abs(s.roll))
+    m.max_pitch = ti.max(m.max_pitch, ti.abs(s.pitch))
+    m.max_slip_angle = ti.max(m.max_slip_angle, ti.abs(s.slip_angle).max())
+    m.max_slip_ratio = ti.max(m.max_slip_ratio, ti.abs(s.slip_ratio).max())
+    m.max_drift = ti.max(m.max_drift, ti.abs(drift_angle(s.vx, s.vy, speed)))
+    m.final_speed = speed
+    m.sim_time = s.t
+    m.fuel_used = p.fuel0 - s.fuel
+    if p.has_path != 0:
+        m.max_lateral_error = ti.max(m.max_lateral_error, ti.abs(s.lateral_error))
+        if ti.abs(s.lateral_error) > 0.5 * path.w[s.path_idx]:
+            m.time_off_track += p.dt
+    # understeer regression (ISO 4138): steer - L r / v against lateral acceleration, 0.1 .. 0.5 g
+    if speed > 2.0 and ti.abs(s.ay) > 0.1 * G and ti.abs(s.ay) < 0.5 * G:
+        xk = ti.abs(s.ay) / G
+        yk = (s.steer - p.wheelbase * s.yaw_rate / speed) * (1.0 if s.ay >= 0.0 else -1.0) / c.DEG
+        m.us_n += 1.0
+        m.us_sx += xk
+        m.us_sy += yk
+        m.us_sxx += xk * xk
+        m.us_sxy += xk * yk

@@ -1,0 +1,208 @@
+"""Public API: run a scene for one or many parameter sets as one batch.
+
+    >>> from ti_vehsim import simulate
+    >>> runs = simulate("scenes/fs_accel_75m.yaml", [{"vehicle.mass.driver": 60}, {"vehicle.mass.driver": 90}])
+    >>> [r.metrics["event_time"] for r in runs]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .config.load import LoadedScene, load_scene
+from .config.schema import ALL_METRICS
+from .engine import params as P
+from .engine.batch import (
+    PARAM_LAYOUT,
+    PARAM_WIDTH,
+    STATE_LAYOUT,
+    STATE_WIDTH,
+    STATUS_MESSAGES,
+    STATUS_NAMES,
+    ensure_init,
+    get_batch,
+    pack_host,
+)
+from .engine.types import METRIC_MEMBERS, PARAM_MEMBERS, STATE_MEMBERS, TRACE_CHANNELS
+
+
+@dataclass
+class RunResult:
+    overrides: dict[str, Any]
+    status: str
+    message: str
+    metrics: dict[str, float]
+    trace: pd.DataFrame | None = None
+    geometry: dict[str, Any] = field(default_factory=dict)
+    scene: str = ""
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "overrides": self.overrides,
+            "status": self.status,
+            "message": self.message,
+            "metrics": {k: (None if not math.isfinite(v) else float(v)) for k, v in self.metrics.items()},
+        }
+
+
+def vehicle_geometry(loaded: LoadedScene) -> dict[str, Any]:
+    v = loaded.vehicle
+    kf, kr = v.aero.axle_downforce()
+    return {
+        "wheelbase": v.geometry.wheelbase, "track_front": v.geometry.track_front,
+        "track_rear": v.geometry.track_rear, "cg_to_front_axle": v.cg.x, "cg_height": v.cg.z,
+        "wheel_radius": v.tyre.loaded_radius, "has_downforce": (kf + kr) > 0.0,
+    }
+
+
+def _shared_key(loaded: LoadedScene) -> tuple:
+    """What must be equal for two runs to share a batch (the scene's program, not per vehicle)."""
+    sc = loaded.scene
+    road = sc.road.model_dump(exclude={"seed", "height"})
+    return (repr(sc.manoeuvre.model_dump(exclude={"initial_speed"})), repr(road))
+
+
+def run_loaded(loaded: Sequence[LoadedScene], overrides: Sequence[Mapping[str, Any]] | None = None, *,
+               trace_runs: Sequence[int] | bool = False, arch: str = "cpu", fp: str = "f32",
+               on_progress: Callable[[int, int], None] | None = None,
+               chunk_steps: int = 4000) -> list[RunResult]:
+    """Simulate already-loaded scenes (any mix; grouped into batches of shared scene structure)."""
+    n = len(loaded)
+    overrides = list(overrides) if overrides is not None else [{} for _ in range(n)]
+    if trace_runs is True:
+        traced = set(range(n))
+    elif trace_runs is False:
+        traced = set()
+    else:
+        traced = set(int(i) for i in trace_runs)
+    traced |= {i for i, ls in enumerate(loaded) if ls.scene.response is not None}
+    types = ensure_init(arch, fp)
+    results: list[RunResult | None] = [None] * n
+    groups: dict[tuple, list[int]] = {}
+    for i, ls in enumerate(loaded):
+        groups.setdefault(_shared_key(ls), []).append(i)
+    for idx in groups.values():
+        res = _run_group([loaded[i] for i in idx], [overrides[i] for i in idx],
+                         [j for j, i in enumerate(idx) if i in traced], types, on_progress, chunk_steps)
+        for i, r in zip(idx, res):
+            results[i] = r
+    return results  # type: ignore[return-value]
+
+
+def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> list[RunResult]:
+    first = loaded[0]
+    path = P.path_arrays(first.scene)
+    n = len(loaded)
+    slots = {lane: k for k, lane in enumerate(traced)}
+    prow, srow = [], []
+    for lane, ls in enumerate(loaded):
+        row = P.vehicle_params(ls.vehicle)
+        row.update(P.scene_params(ls.scene))
+        row["trace_slot"] = slots.get(lane, -1)
+        prow.append(row)
+        srow.append(P.initial_state(ls.vehicle, ls.scene))
+    max_steps = max(int(math.ceil(ls.scene.limits.max_time / ls.scene.dt)) + 2 for ls in loaded)
+    n_trace = 0
+    if traced:
+        n_trace = max(int(math.ceil(max_steps / r["trace_every"])) + 3 for r in prow)
+    batch = get_batch(types, n, len(path.x))
+    batch.upload(pack_host(P.stack(prow, PARAM_MEMBERS), PARAM_LAYOUT, PARAM_WIDTH, n),
+                 pack_host(P.stack(srow, STATE_MEMBERS), STATE_LAYOUT, STATE_WIDTH, n),
+                 P.sector_arrays(first.scene), P.road_arrays(first.scene), path, len(traced), n_trace)
+    cb = None
+    if on_progress is not None:
+        cb = lambda done, running: on_progress(n - running, n)  # noqa: E731
+    batch.run(max_steps, chunk_steps, cb)
+    metrics, state, traces = batch.download()
+    out = []
+    for lane, ls in enumerate(loaded):
+        code = int(state["status"][lane])
+        if code == 0:  # the step budget ran out exactly at max_time
+            code = 7
+        status = STATUS_NAMES[code]
+        t_status = float(state["status_time"][lane])
+        msg = STATUS_MESSAGES[code]
+        if code != 1:
+            msg = f"{msg} (t = {t_status:.3f} s)"
+        m = {k: float(metrics[k][lane]) for k in METRIC_MEMBERS if not k.startswith("us_")}
+        m["event_time"] = t_status if code == 1 else float("nan")
+        m["status_time"] = t_status
+        m["understeer_gradient_deg_per_g"] = _understeer(metrics, lane)
+        if m["min_wheel_load"] > 1e29:
+            m["min_wheel_load"] = float("nan")
+        trace = None
+        if lane in slots:
+            k = int(state["n_trace"][lane])
+            arr = traces[slots[lane], :k].astype(np.float64)
+            trace = pd.DataFrame(arr, columns=list(TRACE_CHANNELS))
+            trace["gear"] = trace["gear"].round().astype(int)
+        if ls.scene.response == "step_steer":
+            m.update(step_steer_metrics(trace, ls))
+        for k in ALL_METRICS:
+            m.setdefault(k, float("nan"))
+        out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls), ls.scene.name))
+    return out
+
+
+def _understeer(metrics: dict, lane: int) -> float:
+    n = metrics["us_n"][lane]
+    if n < 50:
+        return float("nan")
+    sx, sy, sxx, sxy = (metrics[k][lane] for k in ("us_sx", "us_sy", "us_sxx", "us_sxy"))
+    den = n * sxx - sx * sx
+    return float((n * sxy - sx * sy) / den) if den > 1e-12 else float("nan")
+
+
+def step_steer_metrics(trace: pd.DataFrame | None, ls: LoadedScene) -> dict[str, float]:
+    """ISO 7401 step steer: steady yaw-rate gain, response time (50 % steer to 90 % yaw rate), peak time
+    and overshoot, from the recorded response of the last (fixed-steer) sector."""
+    nan = float("nan")
+    out = {"yaw_rate_gain": nan, "yaw_rate_rise_time": nan, "yaw_rate_peak_time": nan, "yaw_rate_overshoot": nan}
+    if trace is None or len(trace) < 10:
+        return out
+    secs = ls.scene.manoeuvre.sectors
+    fixed = [i for i, s in enumerate(secs) if s.steer == "fixed"]
+    if not fixed:
+        return out
+    target = secs[fixed[0]].steer_deg * math.pi / 180.0
+    t, steer, r = trace["t"].to_numpy(), trace["steer"].to_numpy(), trace["yaw_rate"].to_numpy()
+    half = np.nonzero(np.abs(steer) >= 0.5 * abs(target))[0]
+    if not len(half) or target == 0.0:
+        return out
+    t50 = t[half[0]]
+    t_end = t[-1]
+    steady = (t >= t_end - 1.0)
+    if t_end - t50 < 2.0 or not steady.any():
+        return out
+    r_ss = float(np.mean(r[steady]))
+    out["yaw_rate_gain"] = r_ss / float(np.mean(steer[steady]))
+    after = t >= t50
+    ra, ta = r[after] * np.sign(r_ss), t[after]
+    rise = np.nonzero(ra >= 0.9 * abs(r_ss))[0]
+    if len(rise):
+        out["yaw_rate_rise_time"] = float(ta[rise[0]] - t50)
+    k = int(np.argmax(ra))
+    out["yaw_rate_peak_time"] = float(ta[k] - t50)
+    out["yaw_rate_overshoot"] = float(max(ra[k] / abs(r_ss) - 1.0, 0.0)) if r_ss != 0 else nan
+    return out
+
+
+def simulate(scene: str | Path, overrides: Mapping[str, Any] | Sequence[Mapping[str, Any]] | None = None, *,
+             traces: bool | Sequence[int] = True, arch: str = "cpu", fp: str = "f32",
+             on_progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
+    """Run ``scene`` once per override set (all in one batch). Returns one RunResult per set, with
+    SI metrics and, where asked, the decimated trace as a DataFrame."""
+    if overrides is None:
+        sets: list[Mapping[str, Any]] = [{}]
+    elif isinstance(overrides, Mapping):
+        sets = [overrides]
+    else:
+        sets = list(overrides) or [{}]
+    loaded = [load_scene(scene, o) for o in sets]
+    return run_loaded(loaded, sets, trace_runs=traces, arch=arch, fp=fp, on_progress=on_progress)
