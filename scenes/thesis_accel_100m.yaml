@@ -8,6 +8,6 @@ road: {profile: flat}
 manoeuvre:
   initial_speed: 5.0
   sectors:
-    - {steer: line, line_gain: 0.01, throttle: 1.0, exit: {kind: distance, value: 100.0}}
+    - {steer: line, throttle: 1.0, exit: {kind: distance, value: 100.0}}
 limits: {max_time: 30.0}
 metrics: [event_time, top_speed, max_longitudinal_accel, min_wheel_load, max_pitch, max_slip_ratio]

@@ -75,7 +75,7 @@ aero:
 driver:
   traction_control: {model: exponential, max_slip_deg: 6.5, aggression: 120.0}
   anti_lock: {model: exponential, max_slip_deg: 6.5, aggression: 100.0}
-  counter_steer_gain: 0.3
+  counter_steer_gain: 0.05
   max_steer_deg: 30.0
   max_steer_rate_deg_s: 360.0
   preview_time: 0.5

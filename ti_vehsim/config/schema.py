@@ -226,6 +226,7 @@ class DriverSpec(Spec):
     preview_time: PositiveFloat = Field(0.5, description="pure-pursuit look-ahead time [s]")
     min_preview: PositiveFloat = Field(3.0, description="shortest look-ahead distance [m]")
     speed_gain: PositiveFloat = Field(0.5, description="throttle/brake per m/s of speed error [s/m]")
+    reaction_time: PositiveFloat = Field(0.1, description="first-order lag of the drift rate the driver reacts to [s]")
 
 
 class VehicleSpec(Spec):
@@ -264,6 +265,9 @@ class RoadSpec(Spec):
     sides: Literal["both", "left", "right"] = "both"
     height: FiniteFloat = Field(0.0, description="step height or sine amplitude [m]")
     at: NonNegativeFloat = Field(0.0, description="step position [m] (space) or time [s] (time)")
+    step_length: Optional[PositiveFloat] = Field(
+        None, description="the step rises over this length [m] or time [s] (default 0.05 m / 0.01 s)"
+    )
     wavelength: PositiveFloat = Field(1.0, description="sine wavelength [m] (space input)")
     frequency: PositiveFloat = Field(1.0, description="sine frequency [Hz] (time input)")
     roughness_class: Literal["A", "B", "C", "D", "E", "F", "G", "H"] = "A"
@@ -288,11 +292,10 @@ class SectorSpec(Spec):
     """One piece of a manoeuvre: what the driver aims for, and when it is over."""
 
     steer: Literal["line", "fixed", "path"] = Field(
-        description="line: hold the line y = y_target with gain line_gain; fixed: a fixed road-wheel angle; "
+        description="line: pure pursuit of the line y = y_target; fixed: a fixed road-wheel angle; "
         "path: pure-pursuit on the scene's path"
     )
     y_target: FiniteFloat = 0.0
-    line_gain: NonNegativeFloat = Field(0.01, description="steer per metre of lateral offset [rad/m]")
     steer_deg: FiniteFloat = 0.0
     yaw_limit_deg: Optional[PositiveFloat] = Field(
         None, description="fixed steer: once |yaw| passes this, hold yaw at it instead"

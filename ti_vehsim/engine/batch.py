@@ -94,6 +94,7 @@ class _RoadFields:
         self.at = ti.field(real, shape=())
         self.frequency = ti.field(real, shape=())
         self.wavelength = ti.field(real, shape=())
+        self.ramp = ti.field(real, shape=())
         self.band_amp = ti.field(real, shape=N_BANDS)
         self.band_n = ti.field(real, shape=N_BANDS)
         self.side_mask = ti.Vector.field(4, real, shape=())
@@ -215,6 +216,7 @@ class Batch:
             getattr(self.sectors, name).from_numpy(col.astype(np.int32) if name in _INT_SECTOR else col)
         r = self.road
         r.at[None], r.frequency[None], r.wavelength[None] = road["at"], road["frequency"], road["wavelength"]
+        r.ramp[None] = road["ramp"]
         r.band_amp.from_numpy(road["band_amp"])
         r.band_n.from_numpy(road["band_n"])
         r.side_mask[None] = road["side_mask"].tolist()
@@ -260,13 +262,10 @@ _INT_SECTOR = {"steer_mode", "counter", "plan", "exit_kind"}
 def _unpack(f: ti.template(), A: ti.template(), i, off: ti.template(), width: ti.template(),
             is_int: ti.template()):
     if ti.static(width == 0):
-        if ti.static(is_int):
-            f[i] = ti.cast(A[i, off], ti.i32)
-        else:
-            f[i] = A[i, off]
+        f[i] = ti.cast(A[i, off], f.dtype)
     else:
         for c in ti.static(range(width)):
-            f[i][c] = A[i, off + c]
+            f[i][c] = ti.cast(A[i, off + c], f.dtype)
 
 
 @ti.func

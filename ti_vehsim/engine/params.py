@@ -110,7 +110,7 @@ def vehicle_params(v: VehicleSpec) -> dict[str, object]:
         "abs_slip": drv.anti_lock.max_slip_deg, "abs_aggr": drv.anti_lock.aggression,
         "csag": drv.counter_steer_gain, "max_steer": drv.max_steer_deg * DEG,
         "steer_rate": drv.max_steer_rate_deg_s * DEG, "preview_time": drv.preview_time,
-        "min_preview": drv.min_preview, "speed_gain": drv.speed_gain,
+        "min_preview": drv.min_preview, "speed_gain": drv.speed_gain, "reaction_time": drv.reaction_time,
         "tyre_model": 0 if tyre.model == "thesis_hoosier" else 1,
     }
 
@@ -132,14 +132,13 @@ def scene_params(scene: SceneSpec, trace_hz: float | None = None) -> dict[str, o
 
 def sector_arrays(scene: SceneSpec) -> dict[str, np.ndarray]:
     secs = scene.manoeuvre.sectors
-    out: dict[str, list] = {k: [] for k in ("steer_mode", "y_target", "line_gain", "steer", "yaw_limit",
+    out: dict[str, list] = {k: [] for k in ("steer_mode", "y_target", "steer", "yaw_limit",
                                            "counter", "throttle", "brake", "speed", "ramp", "plan",
                                            "exit_kind", "exit_value")}
     for s in secs:
         neg = s.exit.kind in ("y_below", "speed_below")
         out["steer_mode"].append(STEER_MODES[s.steer])
         out["y_target"].append(s.y_target)
-        out["line_gain"].append(s.line_gain)
         out["steer"].append(s.steer_deg * DEG)
         out["yaw_limit"].append(s.yaw_limit_deg * DEG if s.yaw_limit_deg is not None else -1.0)
         out["counter"].append(int(s.counter_steer))
@@ -160,7 +159,8 @@ def road_arrays(scene: SceneSpec) -> dict[str, np.ndarray | float]:
     gd = ISO8608_GD[r.roughness_class] * (centre / 0.1) ** -2.0
     amp = np.sqrt(2.0 * gd * np.diff(n))
     mask = {"both": [1, 1, 1, 1], "left": [1, 0, 1, 0], "right": [0, 1, 0, 1]}[r.sides]
-    return {"at": r.at, "frequency": r.frequency, "wavelength": r.wavelength, "band_amp": amp,
+    ramp = r.step_length if r.step_length is not None else (0.01 if r.input == "time" else 0.05)
+    return {"at": r.at, "frequency": r.frequency, "wavelength": r.wavelength, "ramp": ramp, "band_amp": amp,
             "band_n": centre, "side_mask": np.array(mask, dtype=float)}
 
 

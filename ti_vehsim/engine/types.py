@@ -37,7 +37,7 @@ PARAM_MEMBERS: dict[str, object] = {
     # driver
     "tc_model": I32, "tc_slip": REAL, "tc_aggr": REAL, "abs_model": I32, "abs_slip": REAL,
     "abs_aggr": REAL, "csag": REAL, "max_steer": REAL, "steer_rate": REAL, "preview_time": REAL,
-    "min_preview": REAL, "speed_gain": REAL,
+    "min_preview": REAL, "speed_gain": REAL, "reaction_time": REAL,
     # per-vehicle scene settings
     "dt": REAL, "v0": REAL, "seed": I32, "road_height": REAL, "max_time": REAL, "lift_time": REAL,
     "spin_limit": REAL, "max_speed": REAL, "max_yaw_rate": REAL, "off_track_margin": REAL,
@@ -50,7 +50,7 @@ STATE_MEMBERS: dict[str, object] = {
     "x": REAL, "y": REAL, "yaw": REAL, "vx": REAL, "vy": REAL, "yaw_rate": REAL,
     "z": REAL, "vz": REAL, "roll": REAL, "roll_rate": REAL, "pitch": REAL, "pitch_rate": REAL,
     "zu": VEC4, "vzu": VEC4, "omega": VEC4, "spin": VEC4, "zr_prev": VEC4, "zr": VEC4,
-    "steer": REAL, "drift_prev": REAL, "gear": I32, "shift_timer": REAL,
+    "steer": REAL, "drift_rate": REAL, "gear": I32, "shift_timer": REAL,
     "sector": I32, "t_sector": REAL, "path_idx": I32, "path_s": REAL, "laps": I32, "lateral_error": REAL,
     "distance": REAL, "t": REAL, "fuel": REAL, "status": I32, "status_time": REAL, "lift_timer": VEC4,
     "n_trace": I32, "step": I32, "throttle": REAL, "brake": REAL, "rpm": REAL, "ax": REAL, "ay": REAL,
@@ -65,7 +65,7 @@ METRIC_MEMBERS: tuple[str, ...] = (
 )
 
 SECTOR_MEMBERS: dict[str, object] = {
-    "steer_mode": I32, "y_target": REAL, "line_gain": REAL, "steer": REAL, "yaw_limit": REAL,
+    "steer_mode": I32, "y_target": REAL, "steer": REAL, "yaw_limit": REAL,
     "counter": I32, "throttle": REAL, "brake": REAL, "speed": REAL, "ramp": REAL, "plan": I32,
     "exit_kind": I32, "exit_value": REAL,
 }

@@ -1,7 +1,8 @@
 """The driver: targets from the scene's sector program, path following, and the thesis's slip limiters.
 
 A manoeuvre is a list of sectors (Erwood's "Path Creation and Following"): each says how to steer
-(hold a line, a fixed angle with an optional yaw limit, or pure pursuit of the scene's path), what to
+(pure pursuit of a line y = const, a fixed angle with an optional yaw limit, or pure pursuit of the
+scene's path), what to
 do with the pedals (open-loop throttle/brake, or hold a speed / follow the path's speed plan) and when
 the sector is over. Counter-steer opposes the drift (yaw minus course) and its rate (gain ``csag``).
 Traction control and anti-lock then cut throttle/brake when the worst (driven) wheel's slip passes its
@@ -107,8 +108,11 @@ def sector_targets(sec: ti.template(), p: ti.template(), s: ti.template(), path:
     counter = 0.0
     if sec.counter != 0:
         counter = -drift - p.csag * drift_rate
-    if sec.steer_mode == STEER_LINE:
-        steer = -sec.line_gain * (s.y - sec.y_target) + counter
+    if sec.steer_mode == STEER_LINE:  # pure pursuit of the point one look-ahead down the line
+        lookahead = ti.max(p.min_preview, p.preview_time * speed)
+        dy = sec.y_target - s.y
+        yb = -ti.sin(s.yaw) * lookahead + ti.cos(s.yaw) * dy
+        steer = atan(2.0 * p.wheelbase * yb / (lookahead * lookahead + dy * dy)) - p.csag * drift_rate
     elif sec.steer_mode == STEER_FIXED:
         steer = sec.steer + counter
         if sec.yaw_limit > 0.0:

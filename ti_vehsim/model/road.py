@@ -23,9 +23,10 @@ def hash_unit(seed, side, k):
 def profile_height(x, seed, height, road: ti.template(), side, profile, time_input):
     """Height of one wheel track at coordinate x (metres along the path, or seconds on a rig)."""
     z = 0.0
-    if profile == 1:  # step
-        if x >= road.at[None]:
-            z = height
+    if profile == 1:  # step, rounded over road.ramp (a tyre envelops a kerb; an ideal step would give
+        # the tyre damper an infinite velocity)
+        u = ti.min(ti.max((x - road.at[None]) / road.ramp[None], 0.0), 1.0)
+        z = height * u * u * (3.0 - 2.0 * u)
     elif profile == 2:  # sine
         if x >= road.at[None]:
             w = 1.0 / road.wavelength[None]

@@ -72,7 +72,15 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     t_in = s.t - s.t_sector
     exit_prev = sector_exit_value(sec.exit_kind, s, speed, t_in)
     drift = drift_angle(s.vx, s.vy, speed)
-    drift_rate = (drift - s.drift_prev) / dt
+    # drift rate = yaw rate - course rate (course rate = normal acceleration / speed), through the
+    # driver's first-order reaction lag (a finite difference of the drift angle, as the thesis
+    # takes it, amplifies step-to-step noise into a steering limit cycle)
+    course_rate = (s.vx * s.ay - s.vy * s.ax) / ti.max(speed * speed, 1.0)
+    raw_rate = s.yaw_rate - course_rate
+    if speed <= 1.0:
+        raw_rate = 0.0
+    s.drift_rate += (raw_rate - s.drift_rate) * dt / (p.reaction_time + dt)
+    drift_rate = s.drift_rate
     v_plan = 0.0
     if p.has_path != 0:
         v_plan = plan_speed_at(path, s.path_idx, speed, p.preview_time)
@@ -157,7 +165,6 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     s.omega = omega
     s.zr_prev = zr
     s.steer = steer
-    s.drift_prev = drift
     s.shift_timer = ti.max(s.shift_timer - dt, 0.0)
     if not shifting:
         gear = next_gear(p, s.gear, rpm_w)
