@@ -2,9 +2,10 @@
 
 Order within a step (all forces from the state at the start of the step):
 road -> tyre loads -> wheel kinematics and slips -> tyre forces -> driver (targets, steer rate,
-traction control / anti-lock) -> powertrain and brakes -> wheel spin (linearly implicit in the tyre's
-longitudinal stiffness, brakes as Coulomb friction that never drives a wheel backwards) -> aero ->
-planar chassis (semi-implicit Euler) -> ride (implicit midpoint) -> sector program and checks.
+traction control / anti-lock) -> powertrain and brakes -> aero -> planar chassis (semi-implicit
+Euler) -> wheel spin (linearly implicit in the tyre's longitudinal stiffness, relative to the ground's
+motion; brakes as Coulomb friction that never drives a wheel backwards) -> ride (implicit midpoint)
+-> sector program and checks.
 """
 
 import taichi as ti
@@ -106,21 +107,6 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
         inertia += p.driven * (p.i_engine * ratio * ratio / p.n_driven)
     t_friction = brake * p.tb + p.t_bear
 
-    # --- wheel spin -----------------------------------------------------------------------------
-    omega = s.omega
-    if p.hold_still == 0:
-        for w in ti.static(range(4)):
-            d = ti.max(ti.max(ti.abs(s.omega[w] * p.radius), ti.abs(u_w[w])), c.V_LOW)
-            stiff = p.radius * p.radius * kx[w] / d  # d(R Fx)/d(omega), secant: never negative
-            w_free = s.omega[w] + dt * (t_drive[w] - p.radius * fx_w[w]) / inertia[w] / (1.0 + dt * stiff / inertia[w])
-            dw = dt * t_friction[w] / inertia[w]
-            if ti.abs(w_free) <= dw:
-                omega[w] = 0.0
-            else:
-                omega[w] = w_free - dw * (1.0 if w_free > 0.0 else -1.0)
-    else:
-        omega *= 0.0
-
     # --- aero -----------------------------------------------------------------------------------
     u_air = s.vx
     drag = p.k_drag * u_air * ti.abs(u_air)
@@ -147,6 +133,38 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
         s.y += dt * (s.vx * sy_ + s.vy * cy)
         s.yaw += dt * s.yaw_rate
         s.distance += dt * ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+
+    # --- wheel spin ---------------------------------------------------------------------------
+    # The stiff part of a wheel's spin is its slip velocity sl = omega R - u against the ground,
+    # driven by the tyre's longitudinal stiffness. It is integrated linearly implicitly *relative to
+    # the ground's own change* (u_new - u): a wheel that keeps a steady slip while the car accelerates
+    # is an exact fixed point, so the effective wheel inertia carries no O(dt) error. Brakes and
+    # bearing act as Coulomb friction: they can stop a wheel, never drive it backwards.
+    omega = s.omega
+    if p.hold_still == 0:
+        steer_n = ti.Vector([steer, steer, 0.0, 0.0])
+        u_new = (s.vx - s.yaw_rate * p.yc) * ti.cos(steer_n) + (s.vy + s.yaw_rate * p.xc) * ti.sin(steer_n)
+        for w in ti.static(range(4)):
+            d = ti.max(ti.max(ti.abs(omega[w] * p.radius), ti.abs(u_w[w])), c.V_LOW)
+            eps = dt * p.radius * p.radius * kx[w] / (d * inertia[w])  # dt |d(dsl/dt)/d(sl)|, secant
+            f_free = p.radius * (t_drive[w] - p.radius * fx_w[w]) / inertia[w]
+            dsl_fric = dt * p.radius * t_friction[w] / inertia[w]
+            sl = omega[w] * p.radius - u_w[w]
+            du = u_new[w] - u_w[w]
+            w_new = 0.0
+            if omega[w] != 0.0:
+                sgn = 1.0 if omega[w] > 0.0 else -1.0
+                w_new = (u_new[w] + sl + (dt * f_free - sgn * dsl_fric - du) / (1.0 + eps)) / p.radius
+                if w_new * sgn <= 0.0:
+                    w_new = 0.0
+            else:
+                w_free = (u_new[w] + sl + (dt * f_free - du) / (1.0 + eps)) / p.radius
+                hold = dsl_fric / p.radius
+                if ti.abs(w_free) > hold:
+                    w_new = w_free - hold * (1.0 if w_free > 0.0 else -1.0)
+            omega[w] = w_new
+    else:
+        omega *= 0.0
 
     # --- ride -----------------------------------------------------------------------------------
     m_sprung = p.m_s + s.fuel
