@@ -7,8 +7,10 @@ stderr and exit code 2 (no traceback); Ctrl-C ends with exit code 130.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -49,15 +51,38 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
+@contextlib.contextmanager
+def stdout_to_stderr():
+    """Send everything written to file descriptor 1 (Taichi's banner and C++ log lines included) to
+    stderr, so that stdout carries only what a command prints on purpose."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .simulate import simulate
     from .config.load import load_scene
-    from .output import write_outputs
 
     sets = parse_sets(args.set)
     base = load_scene(args.scene)
+    if args.json:
+        with stdout_to_stderr():
+            from .simulate import simulate
+
+            runs = simulate(args.scene, sets, traces=False, arch=args.arch, fp=args.fp)
+        print(json.dumps({"scene": base.scene.name, "runs": [r.as_json() for r in runs]}, allow_nan=False))
+        return 0
+    from .output import write_outputs
+    from .simulate import simulate
+
     progress = None
-    if not args.json and len(sets) > 1:
+    if len(sets) > 1:
         from tqdm import tqdm
 
         bar = tqdm(total=len(sets), unit="run", desc="simulate", file=sys.stderr)
@@ -65,9 +90,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     runs = simulate(args.scene, sets, traces=bool(args.out), arch=args.arch, fp=args.fp, on_progress=progress)
     if progress is not None:
         bar.close()
-    if args.json:
-        print(json.dumps({"scene": base.scene.name, "runs": [r.as_json() for r in runs]}, allow_nan=False))
-        return 0
     cols = list(base.scene.metrics)
     keys = sorted({k for s in sets for k in s})
     header = keys + ["status"] + cols

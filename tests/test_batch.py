@@ -1,0 +1,68 @@
+"""Batch invariants: a vehicle's result does not depend on the batch size, its position in the batch
+or the other vehicles in it; diverging vehicles are flagged without touching the others."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ti_vehsim.simulate import simulate
+from conftest import ROOT, SCENES
+
+SCENE = SCENES / "fs_step_steer.yaml"
+KEYS = ("event_time", "top_speed", "max_lateral_accel", "min_wheel_load", "max_roll", "yaw_rate_gain")
+
+
+def _random_sets(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return [{"vehicle.mass.driver": float(rng.uniform(50, 100)),
+             "vehicle.cg.z": float(rng.uniform(0.25, 0.35)),
+             "vehicle.suspension.front.spring_rate": float(rng.uniform(20e3, 40e3)),
+             "vehicle.tyre.tcc": float(rng.uniform(0.8, 1.1))} for _ in range(n)]
+
+
+def test_alone_equals_inside_a_batch_of_1000_and_order_does_not_matter():
+    sets = _random_sets(1000)
+    target = sets[417]
+    alone = simulate(SCENE, [target], traces=False)[0]
+    batch = simulate(SCENE, sets, traces=False)
+    assert [r.status for r in batch].count("ok") == 1000
+    for k in KEYS:
+        assert batch[417].metrics[k] == alone.metrics[k], k  # bit for bit
+    perm = np.random.default_rng(1).permutation(1000)
+    shuffled = simulate(SCENE, [sets[i] for i in perm], traces=False)
+    for j, i in enumerate(perm[:50]):
+        for k in KEYS:
+            assert shuffled[j].metrics[k] == batch[i].metrics[k]
+
+
+def test_diverging_vehicles_do_not_touch_the_others():
+    good = _random_sets(6, seed=3)
+    # absurd parameters: a yaw inertia a thousand times too small makes the explicit yaw mode blow up
+    bad = [{"vehicle.inertia.yaw": 0.01}, {"vehicle.inertia.yaw": 0.05, "dt": 0.02}]
+    clean = simulate(SCENE, good, traces=False)
+    mixed = simulate(SCENE, good[:3] + bad + good[3:], traces=False)
+    for r in mixed[3:5]:
+        assert r.status == "diverged", (r.status, r.message)
+        assert "t = " in r.message and np.isfinite(r.metrics["status_time"])
+    for a, b in zip(clean, mixed[:3] + mixed[5:]):
+        assert a.status == b.status == "ok"
+        for k in KEYS:
+            assert a.metrics[k] == b.metrics[k]
+
+
+def test_f32_agrees_with_f64():
+    def run(fp):
+        out = subprocess.run([sys.executable, "-m", "ti_vehsim", "simulate", str(SCENES / "fs_accel_75m.yaml"),
+                              "--json", "--fp", fp, "--set", "vehicle.mass.driver=60,90"],
+                             capture_output=True, text=True, cwd=ROOT, check=True)
+        return json.loads(out.stdout)["runs"]
+    r32, r64 = run("f32"), run("f64")
+    for a, b in zip(r32, r64):
+        assert a["status"] == b["status"] == "ok"
+        assert a["metrics"]["event_time"] == pytest.approx(b["metrics"]["event_time"], rel=5e-4)  # f32 accumulates ~1e-7 per step over ~4500 steps
+        assert a["metrics"]["top_speed"] == pytest.approx(b["metrics"]["top_speed"], rel=5e-4)  # f32 accumulates ~1e-7 per step over ~4500 steps
