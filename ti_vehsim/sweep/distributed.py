@@ -1,0 +1,99 @@
+"""Running the chunks of a sweep on a Dask distributed cluster.
+
+The client (this process) expands and validates the runs, ships each chunk's validated scenes to
+a worker (``client.scatter`` then ``client.submit(worker.run_chunk, ...)``), and writes each result
+as it arrives with the same chunk-atomic store as a local sweep. At most ``2 x workers + 1``
+chunks are in flight, so the client's memory stays bounded however long the sweep is. Each
+worker process initialises Taichi once (``ti_vehsim.sweep.worker``) and keeps its compiled
+batches for every later chunk. Workers need ``ti_vehsim`` installed (same version), not the YAML
+files.
+
+``scheduler`` is ``tcp://host:port`` of a running ``dask scheduler``, or ``local`` / ``local:N`` to
+start a LocalCluster of N (default 2) single-threaded worker processes on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Callable, Iterable, Iterator
+
+from .spec import SweepError
+
+
+@contextlib.contextmanager
+def connect(scheduler: str) -> Iterator:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - a declared dependency
+        raise SweepError("--scheduler needs dask[distributed] installed") from None
+    cluster = None
+    try:
+        if scheduler == "local" or scheduler.startswith("local:"):
+            n = 2
+            if ":" in scheduler:
+                try:
+                    n = int(scheduler.split(":", 1)[1])
+                except ValueError:
+                    raise SweepError(f"--scheduler {scheduler!r}: expected local:N with N a number of workers") from None
+                if n < 1:
+                    raise SweepError(f"--scheduler {scheduler!r}: needs at least one worker")
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise SweepError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({exc})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def run_chunks(client, chunks: Iterable[tuple[int, list[int]]], prepare: Callable, finish: Callable,
+               metrics: list[str], arch: str, fp: str) -> None:
+    """``prepare(chunk_id, ids) -> (loaded, positions, invalid)``; ``finish(chunk_id, ids, prepared,
+    result)`` writes it. Chunks run in any order; each is written once when its result arrives."""
+    from distributed import as_completed
+
+    from . import worker
+
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    window = 2 * n_workers + 1
+    todo = list(chunks)
+    pending: dict = {}
+    ac = as_completed()
+
+    def submit(cid, ids):
+        prep = prepare(cid, ids)
+        loaded = prep[0]
+        data = client.scatter([loaded])[0] if loaded else []
+        fut = client.submit(worker.run_chunk, cid, data, list(metrics), arch, fp, pure=False,
+                            key=f"ti_vehsim-chunk-{cid}-{id(prep)}")
+        pending[fut.key] = (fut, cid, ids, prep, data)
+        ac.add(fut)
+
+    try:
+        while todo and len(pending) < window:
+            submit(*todo.pop(0))
+        for fut in ac:
+            _, cid, ids, prep, data = pending.pop(fut.key)
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 - report which chunk, keep what is done
+                raise SweepError(f"chunk {cid} failed on a Dask worker ({exc.__class__.__name__}: {exc}); "
+                                 "finished chunks are saved, --resume runs the rest") from None
+            finish(cid, ids, prep, result)
+            del data, fut
+            while todo and len(pending) < window:
+                submit(*todo.pop(0))
+    finally:
+        if pending:
+            try:
+                client.cancel([v[0] for v in pending.values()])
+            except Exception:  # noqa: BLE001 - best effort on the way out
+                pass
