@@ -108,6 +108,8 @@ class Expr:
 
     # ----------------------------------------------------------------------------------------
     def _ref(self, name: str) -> Callable:
+        if any(part.startswith("_") for part in name.replace("[", ".").split(".")):
+            raise ExprError(f"'{self.text}': names starting with '_' are not allowed")
         path = self.aliases.get(name, name)
         if path not in self.refs:
             self.refs.append(path)

@@ -234,6 +234,15 @@ def _check_resume(old: dict, sweep: Sweep, plan: Plan, arch: str | None, fp: str
                          "(another version of ti_vehsim, scipy or SALib?); start it in a new --out folder")
 
 
+def _scene_dump(scene) -> dict:
+    fields = type(scene).model_fields
+    out = scene.model_dump(exclude={"track"} if "track" in fields else None)
+    track = getattr(scene, "track", None)
+    if track is not None:
+        out["track"] = getattr(track, "name", str(type(track).__name__))
+    return out
+
+
 def _manifest(sweep: Sweep, plan: Plan, arch: str, fp: str, limit, requested: int, sizes, scheduler) -> dict:
     spec = sweep.spec
     design = {"method": spec.design.method, "n": plan.n_points, "seed": spec.design.seed,
@@ -258,7 +267,7 @@ def _manifest(sweep: Sweep, plan: Plan, arch: str, fp: str, limit, requested: in
         "scenes": sweep.scene_names,
         "scene_files": [str(p) for p in sweep.scene_files],
         "base_vehicles": {b.scene.name: b.vehicle.model_dump() for b in sweep.bases},
-        "base_scenes": {b.scene.name: b.scene.model_dump() for b in sweep.bases},
+        "base_scenes": {b.scene.name: _scene_dump(b.scene) for b in sweep.bases},
         "metrics": list(sweep.metrics),
         "n_runs": plan.n_runs,
         "n_runs_design": plan.n_design_runs,

@@ -440,6 +440,11 @@ def load_sweep_file(path: str | Path) -> Sweep:
         bases.append(base)
         hashes[str(sp)] = file_hash(sp)
         hashes[str(base.vehicle_file)] = file_hash(base.vehicle_file)
+        sdata, _ = read_yaml(sp)
+        if isinstance(sdata.get("track"), str):  # a track file changes the runs as much as the scene
+            tp = _display(sp.parent / sdata["track"])
+            if tp.is_file():
+                hashes[str(tp)] = file_hash(tp)
     names = [b.scene.name for b in bases]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
