@@ -114,12 +114,12 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
     batch = get_batch(types, n, len(path.x))
     batch.upload(pack_host(P.stack(prow, PARAM_MEMBERS), PARAM_LAYOUT, PARAM_WIDTH, n),
                  pack_host(P.stack(srow, STATE_MEMBERS), STATE_LAYOUT, STATE_WIDTH, n),
-                 P.sector_arrays(first.scene), P.road_arrays(first.scene), path, len(traced), n_trace)
+                 P.sector_arrays(first.scene, path), P.road_arrays(first.scene), path, len(traced), n_trace)
     cb = None
     if on_progress is not None:
         cb = lambda done, running: on_progress(n - running, n)  # noqa: E731
     batch.run(max_steps, chunk_steps, cb)
-    metrics, state, traces = batch.download()
+    metrics, state, traces, splits = batch.download()
     out = []
     for lane, ls in enumerate(loaded):
         code = int(state["status"][lane])
@@ -134,8 +134,13 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
         m["event_time"] = t_status if code == 1 else float("nan")
         m["status_time"] = t_status
         m["understeer_gradient_deg_per_g"] = _understeer(metrics, lane)
-        if m["min_wheel_load"] > 1e29:
-            m["min_wheel_load"] = float("nan")
+        for k in ("min_wheel_load", "min_speed"):
+            if m[k] > 1e29:
+                m[k] = float("nan")
+        if first.scene.track is not None:
+            m.update(lap_metrics(splits[lane, : int(state["next_split"][lane])], path))
+        else:
+            m["plan_lap_time"] = float("nan")
         trace = None
         if lane in slots:
             k = int(state["n_trace"][lane])
@@ -147,6 +152,30 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
         for k in ALL_METRICS:
             m.setdefault(k, float("nan"))
         out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls), ls.scene.name))
+    return out
+
+
+def lap_metrics(split_times: np.ndarray, path) -> dict[str, float]:
+    """Lap and sector times from the split times taken at the path's timing boundaries."""
+    out: dict[str, float] = {}
+    nb = len(path.sector_bounds) - 1  # sectors per lap
+    times = np.concatenate([[0.0], split_times])
+    sector_times = np.diff(times)
+    for k in range(min(nb, 8, len(sector_times))):
+        out[f"sector_{k + 1}_time"] = float(sector_times[k])
+    if path.closed:
+        laps = len(split_times) // nb
+        lap_ends = times[nb::nb][:laps]
+        lap_times = np.diff(np.concatenate([[0.0], lap_ends]))
+        out["laps"] = float(laps)
+        if laps:
+            out["lap_time"] = float(lap_times[0])
+            out["best_lap_time"] = float(lap_times.min())
+            out["mean_lap_time"] = float(lap_times.mean())
+    elif len(split_times) >= nb:
+        out["lap_time"] = float(times[nb])
+    if path.timed_sectors and len(sector_times) > max(path.timed_sectors):
+        out["skidpad_time"] = float(np.mean([sector_times[k] for k in path.timed_sectors]))
     return out
 
 

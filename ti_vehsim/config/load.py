@@ -249,11 +249,11 @@ def _message(err: dict, model: type[BaseModel], data: Any) -> tuple[tuple, str]:
 
 
 def validate(model: type[BaseModel], data: Mapping, file: str | Path, lines: Mapping[tuple, int] | None = None,
-             prefix: tuple = ()) -> BaseModel:
+             prefix: tuple = (), context: dict | None = None) -> BaseModel:
     """Validate ``data`` against ``model``; raise :class:`ConfigError` naming file, line and key."""
     lines = lines or {}
     try:
-        return model.model_validate(data)
+        return model.model_validate(data, context=context)
     except ValidationError as exc:
         msgs = []
         for err in exc.errors(include_url=False):
@@ -358,6 +358,27 @@ class LoadedScene(typing.NamedTuple):
     vehicle_file: Path
 
 
+def _resolve_track(data: dict, path: Path, lines: Mapping[tuple, int]) -> dict:
+    """``track: tracks/x.yaml`` (a file) or an inline section -> a validated TrackSpec in the data."""
+    from ..track.spec import TrackSpec
+
+    raw = data.get("track")
+    if raw is None or isinstance(raw, TrackSpec):
+        return data
+    if isinstance(raw, str):
+        tfile = _display(path.parent / raw)
+        if not tfile.is_file():
+            raise ConfigError(f"{path}:{lines.get(('track',))}: track: file '{raw}' not found (looked for {tfile})")
+        tdata, tlines = read_yaml(tfile)
+        spec = validate(TrackSpec, tdata, tfile, tlines, context={"base_dir": tfile.parent})
+    elif isinstance(raw, dict):
+        sub = {k[1:]: v for k, v in lines.items() if k[:1] == ("track",)}
+        spec = validate(TrackSpec, raw, path, sub, prefix=("track",), context={"base_dir": path.parent})
+    else:
+        raise ConfigError(f"{path}:{lines.get(('track',))}: track: expected a track file name or a mapping")
+    return {**data, "track": spec}
+
+
 def load_vehicle(path: str | Path, overrides: Mapping[str, Any] | None = None) -> VehicleSpec:
     path = Path(path)
     data, lines = read_yaml(path)
@@ -377,6 +398,7 @@ def load_scene(path: str | Path, overrides: Mapping[str, Any] | None = None) -> 
             veh_over[key[len("vehicle."):]] = value
         else:
             data = set_path(data, SceneSpec, parts, value, key)
+    data = _resolve_track(data, path, lines)
     scene: SceneSpec = validate(SceneSpec, data, path, lines)  # type: ignore[assignment]
     vfile = _display(path.parent / scene.vehicle)
     if not vfile.is_file():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal, Optional, Union
 
+from ..track.spec import TrackSpec
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -33,7 +34,8 @@ ALL_METRICS = DEFAULT_METRICS + (
     "max_braking_decel", "max_wheel_load", "max_slip_angle", "max_slip_ratio", "max_drift", "final_speed",
     "sim_time", "fuel_used", "time_off_track", "max_lateral_error", "understeer_gradient_deg_per_g",
     "yaw_rate_gain", "yaw_rate_rise_time", "yaw_rate_peak_time", "yaw_rate_overshoot", "status_time",
-)
+    "lap_time", "best_lap_time", "mean_lap_time", "plan_lap_time", "skidpad_time", "min_speed", "laps",
+) + tuple(f"sector_{k}_time" for k in range(1, 9))
 
 
 class Spec(BaseModel):
@@ -280,7 +282,7 @@ class RoadSpec(Spec):
         return self
 
 
-ExitKind = Literal["distance", "x_above", "y_above", "y_below", "speed_below", "time", "path"]
+ExitKind = Literal["distance", "x_above", "y_above", "y_below", "speed_below", "time", "path", "laps"]
 
 
 class ExitSpec(Spec):
@@ -325,6 +327,9 @@ class ManoeuvreSpec(Spec):
     sectors: list[SectorSpec] = Field(min_length=1, max_length=32)
     circle: Optional[CircleSpec] = Field(None, description="the path for steer: path (a constant radius)")
     hold_still: bool = Field(False, description="post-rig test: the car is held in place (no planar motion)")
+    plan_margin: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
+        0.95, description="the driver's speed plan uses this share of the tyres' grip"
+    )
 
 
 class LimitsSpec(Spec):
@@ -336,6 +341,9 @@ class LimitsSpec(Spec):
 
 
 class SceneSpec(Spec):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False,
+                              arbitrary_types_allowed=True)
+
     name: str
     description: str = ""
     vehicle: str = Field(description="vehicle YAML file, relative to this scene's folder")
@@ -343,6 +351,9 @@ class SceneSpec(Spec):
     road: RoadSpec = RoadSpec()
     manoeuvre: ManoeuvreSpec
     limits: LimitsSpec
+    track: Optional[TrackSpec] = Field(
+        None, description="the circuit: a track file (scenes/tracks/*.yaml) or an inline track section"
+    )
     trace_hz: PositiveFloat = 100.0
     response: Optional[Literal["step_steer"]] = Field(
         None, description="extra metrics from the recorded response (step_steer: ISO 7401 yaw-rate response)"
@@ -350,6 +361,18 @@ class SceneSpec(Spec):
     metrics: list[str] = Field(
         default_factory=lambda: list(DEFAULT_METRICS), description="metrics shown in tables and reports"
     )
+
+    @model_validator(mode="after")
+    def _path_needed(self) -> "SceneSpec":
+        has_path = self.manoeuvre.circle is not None or self.track is not None
+        if self.manoeuvre.circle is not None and self.track is not None:
+            raise ValueError("give either manoeuvre.circle or track, not both")
+        for i, sec in enumerate(self.manoeuvre.sectors):
+            if (sec.steer == "path" or sec.exit.kind in ("path", "laps")) and not has_path:
+                raise ValueError(f"manoeuvre.sectors[{i}] follows a path: the scene needs a track or manoeuvre.circle")
+            if sec.follow_speed_plan and self.track is None:
+                raise ValueError(f"manoeuvre.sectors[{i}].follow_speed_plan needs a track")
+        return self
 
     @field_validator("metrics")
     @classmethod

@@ -18,9 +18,10 @@ import numpy as np
 import taichi as ti
 
 from ..model.common import OK, RUNNING
+from ..model.plan import plan_lane
 from ..model.road import N_BANDS, road_heights
 from ..model.step import check_status, step_lane, update_metrics
-from .params import PathArrays
+from .params import MAX_SPLITS, PathArrays
 from .types import (
     METRIC_MEMBERS,
     PARAM_MEMBERS,
@@ -76,15 +77,22 @@ def ensure_init(arch: str = "cpu", fp: str = "f32") -> DeviceTypes:
 
 @ti.data_oriented
 class _PathFields:
-    def __init__(self, real, n: int) -> None:
+    """The path every vehicle of the batch follows, each vehicle's speed plan along it and the split
+    times taken at its timing boundaries."""
+
+    def __init__(self, real, n: int, lanes: int) -> None:
         self.x = ti.field(real, shape=n)
         self.y = ti.field(real, shape=n)
-        self.v = ti.field(real, shape=n)
+        self.curvature = ti.field(real, shape=n)
         self.w = ti.field(real, shape=n)
         self.n = ti.field(ti.i32, shape=())
         self.ds = ti.field(real, shape=())
         self.length = ti.field(real, shape=())
         self.closed = ti.field(ti.i32, shape=())
+        self.bounds = ti.field(real, shape=MAX_SPLITS)
+        self.n_bounds = ti.field(ti.i32, shape=())
+        self.plan = ti.field(real, shape=(lanes, n))
+        self.splits = ti.field(real, shape=(lanes, MAX_SPLITS))
         self.capacity = n
 
 
@@ -127,7 +135,7 @@ class Batch:
         self.state = types.state.field(shape=capacity, layout=ti.Layout.SOA)
         self.metrics = types.metrics.field(shape=capacity, layout=ti.Layout.SOA)
         self.sectors = types.sector.field(shape=N_SECTORS, layout=ti.Layout.SOA)
-        self.path = _PathFields(types.real, n_path)
+        self.path = _PathFields(types.real, n_path, capacity)
         self.road = _RoadFields(types.real)
         self.n_active = 0
         self._no_traces = np.zeros((1, 1, N_CHANNELS), dtype=np.float64)
@@ -145,6 +153,7 @@ class Batch:
                 for name, off, width, is_int in ti.static(METRIC_LAYOUT):
                     ti.static(getattr(self.metrics, name))[i] = 0.0
                 self.metrics.min_wheel_load[i] = 1e30
+                self.metrics.min_speed[i] = 1e30
             else:
                 self.state.status[i] = OK  # a parked lane: never stepped
                 self.params.trace_slot[i] = -1
@@ -160,6 +169,8 @@ class Batch:
                 s.zr = s.zr_prev
                 s.fz = p.ft0
                 s.n_trace = 0
+                if p.has_path != 0:
+                    self.metrics.plan_lap_time[i] = plan_lane(self.params[i], self.path, i)
                 if p.trace_slot >= 0:
                     _record(traces, p.trace_slot, s)
                     s.n_trace = 1
@@ -173,7 +184,7 @@ class Batch:
             for _ in range(n_steps):
                 if s.status != RUNNING:
                     break
-                contact = step_lane(self.params[i], s, self.sectors, self.path, self.road)
+                contact = step_lane(self.params[i], s, self.sectors, self.path, self.road, i)
                 check_status(self.params[i], s, contact, self.path)
                 update_metrics(self.params[i], s, m, self.path)
                 s.step += 1
@@ -224,11 +235,15 @@ class Batch:
         k = len(path.x)
         if k > pf.capacity:
             raise ValueError(f"path has {k} stations, batch was allocated for {pf.capacity}")
-        for name in ("x", "y", "v", "w"):
+        for name in ("x", "y", "curvature", "w"):
             arr = np.zeros(pf.capacity)
             arr[:k] = getattr(path, name)
             getattr(pf, name).from_numpy(arr)
         pf.n[None], pf.ds[None], pf.length[None], pf.closed[None] = k, path.ds, path.length, int(path.closed)
+        bounds = np.zeros(MAX_SPLITS)
+        bounds[: len(path.bounds)] = path.bounds
+        pf.bounds.from_numpy(bounds)
+        pf.n_bounds[None] = len(path.bounds)
         self._traces = (np.zeros((n_slots, n_trace, N_CHANNELS)) if n_slots > 0 else self._no_traces)
         self._k_upload(np.ascontiguousarray(params, dtype=np.float64),
                        np.ascontiguousarray(state, dtype=np.float64), n)
@@ -252,7 +267,8 @@ class Batch:
         S = np.zeros((max(n, 1), STATE_WIDTH))
         M = np.zeros((max(n, 1), METRIC_WIDTH))
         self._k_download(S, M, n)
-        return unpack_host(M[:n], METRIC_LAYOUT), unpack_host(S[:n], STATE_LAYOUT), self._traces
+        splits = self.path.splits.to_numpy()[:n]
+        return unpack_host(M[:n], METRIC_LAYOUT), unpack_host(S[:n], STATE_LAYOUT), self._traces, splits
 
 
 _INT_SECTOR = {"steer_mode", "counter", "plan", "exit_kind"}
@@ -320,7 +336,7 @@ def get_batch(types: DeviceTypes, n_lanes: int, n_path: int) -> Batch:
     """A cached batch that fits (new fields mean recompiling, so reuse them)."""
     cache: dict = _RUNTIME.setdefault("batches", {})
     cap = capacity_for(n_lanes)
-    path_cap = 512 if n_path <= 512 else 1 << math.ceil(math.log2(n_path))
+    path_cap = 2048 if n_path <= 2048 else 1 << math.ceil(math.log2(n_path))  # one bucket for most tracks
     key = (cap, path_cap)
     b = cache.get(key)
     if b is None:

@@ -22,7 +22,8 @@ DEG = math.pi / 180.0
 RPM_TO_RAD = 2.0 * math.pi / 60.0
 LIMIT_MODELS = {"exponential": 0, "linear": 1, "off": 2}
 STEER_MODES = {"line": 0, "fixed": 1, "path": 2}
-EXIT_KINDS = {"distance": 0, "x_above": 1, "y_above": 2, "y_below": 3, "speed_below": 4, "time": 5, "path": 6}
+EXIT_KINDS = {"distance": 0, "x_above": 1, "y_above": 2, "y_below": 3, "speed_below": 4, "time": 5, "path": 6,
+              "laps": 6}
 ROAD_PROFILES = {"flat": 0, "step": 1, "sine": 2, "iso8608": 3}
 # ISO 8608 degree of roughness Gd(n0) at n0 = 0.1 cycles/m, geometric mean of each class [m^3]
 ISO8608_GD = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096e-6, "F": 16384e-6,
@@ -112,6 +113,8 @@ def vehicle_params(v: VehicleSpec) -> dict[str, object]:
         "steer_rate": drv.max_steer_rate_deg_s * DEG, "preview_time": drv.preview_time,
         "min_preview": drv.min_preview, "speed_gain": drv.speed_gain, "reaction_time": drv.reaction_time,
         "tyre_model": 0 if tyre.model == "thesis_hoosier" else 1,
+        "grip": np.array(grip_line(v)), "w_driven": float((c.ft0 * np.array(driven)).sum()),
+        "k_df_driven": (k_df_f if driven[0] else 0.0) + (k_df_r if driven[2] else 0.0),
     }
 
 
@@ -126,11 +129,13 @@ def scene_params(scene: SceneSpec, trace_hz: float | None = None) -> dict[str, o
         "off_track_margin": 2.0, "n_sectors": len(scene.manoeuvre.sectors),
         "trace_every": max(1, int(round(1.0 / (hz * scene.dt)))), "trace_slot": -1,
         "road_profile": ROAD_PROFILES[scene.road.profile], "road_time": int(scene.road.input == "time"),
-        "hold_still": int(scene.manoeuvre.hold_still), "has_path": int(scene.manoeuvre.circle is not None),
+        "hold_still": int(scene.manoeuvre.hold_still),
+        "has_path": int(scene.manoeuvre.circle is not None or scene.track is not None),
+        "plan_margin": scene.manoeuvre.plan_margin,
     }
 
 
-def sector_arrays(scene: SceneSpec) -> dict[str, np.ndarray]:
+def sector_arrays(scene: SceneSpec, path: PathArrays) -> dict[str, np.ndarray]:
     secs = scene.manoeuvre.sectors
     out: dict[str, list] = {k: [] for k in ("steer_mode", "y_target", "steer", "yaw_limit",
                                            "counter", "throttle", "brake", "speed", "ramp", "plan",
@@ -147,8 +152,11 @@ def sector_arrays(scene: SceneSpec) -> dict[str, np.ndarray]:
         out["speed"].append(s.speed if s.speed is not None else -1.0)
         out["ramp"].append(s.speed_ramp)
         out["plan"].append(int(s.follow_speed_plan))
+        value = s.exit.value
+        if s.exit.kind == "laps":  # laps of a closed track, or the whole of an open one
+            value = s.exit.value * path.length if path.closed else path.ds * (len(path.x) - 1.5) * min(s.exit.value, 1.0)
         out["exit_kind"].append(EXIT_KINDS[s.exit.kind])
-        out["exit_value"].append(-s.exit.value if neg else s.exit.value)
+        out["exit_value"].append(-value if neg else value)
     return {k: np.array(v) for k, v in out.items()}
 
 
@@ -166,32 +174,66 @@ def road_arrays(scene: SceneSpec) -> dict[str, np.ndarray | float]:
 
 @dataclass(frozen=True)
 class PathArrays:
+    """The reference path at uniform station spacing ``ds``, and the timing boundaries along it."""
+
     x: np.ndarray
     y: np.ndarray
-    v: np.ndarray
+    curvature: np.ndarray
     w: np.ndarray
     ds: float
     closed: bool
+    length: float
+    bounds: np.ndarray  # path distances where split times are taken (sector and lap boundaries)
+    sector_bounds: np.ndarray  # [0, *sectors, length] of one lap
+    timed_sectors: tuple[int, ...] = ()
 
-    @property
-    def length(self) -> float:
-        return self.ds * len(self.x)
+
+MAX_SPLITS = 64
+
+
+def _laps_needed(scene: SceneSpec) -> float:
+    laps = 1.0
+    for s in scene.manoeuvre.sectors:
+        if s.exit.kind == "laps":
+            laps = max(laps, s.exit.value)
+    return laps
 
 
 def path_arrays(scene: SceneSpec) -> PathArrays:
-    """The reference path for ``steer: path`` (here: the constant-radius circle of ISO 4138)."""
+    """The reference path for ``steer: path``: the scene's track, or the circle of ISO 4138."""
+    if scene.track is not None:
+        g = scene.track.geometry()
+        bounds_lap = g.sector_bounds
+        n_laps = int(math.ceil(_laps_needed(scene))) if g.closed else 1
+        bounds = np.unique(np.concatenate([bounds_lap[1:] + k * g.length for k in range(n_laps)]))
+        return PathArrays(x=np.array(g.x), y=np.array(g.y), curvature=np.array(g.curvature),
+                          w=np.array(g.width), ds=float(g.ds), closed=bool(g.closed), length=float(g.length),
+                          bounds=bounds[:MAX_SPLITS], sector_bounds=bounds_lap,
+                          timed_sectors=tuple(g.timed_sectors))
     circ = scene.manoeuvre.circle
     if circ is None:
         z = np.zeros(2)
-        return PathArrays(x=np.array([0.0, 1.0]), y=z, v=z, w=np.full(2, 1e6), ds=1.0, closed=False)
+        return PathArrays(x=np.array([0.0, 1.0]), y=z, curvature=z, w=np.full(2, 1e6), ds=1.0, closed=False,
+                          length=1.0, bounds=np.zeros(0), sector_bounds=np.array([0.0, 1.0]))
     ds = 0.25
     n = max(int(round(2 * math.pi * circ.radius / ds)), 16)
     ds = 2 * math.pi * circ.radius / n
     th = np.arange(n) * ds / circ.radius
     sgn = 1.0 if circ.direction == "left" else -1.0
-    x = circ.radius * np.sin(th)
-    y = sgn * circ.radius * (1.0 - np.cos(th))
-    return PathArrays(x=x, y=y, v=np.zeros(n), w=np.full(n, 3.0), ds=ds, closed=True)
+    length = 2 * math.pi * circ.radius
+    return PathArrays(x=circ.radius * np.sin(th), y=sgn * circ.radius * (1.0 - np.cos(th)),
+                      curvature=np.full(n, sgn / circ.radius), w=np.full(n, 3.0), ds=ds, closed=True,
+                      length=length, bounds=np.zeros(0), sector_bounds=np.array([0.0, length]))
+
+
+def grip_line(v: VehicleSpec) -> tuple[float, float, float, float]:
+    """Peak friction coefficient as a line in tyre load, mu(Fz) = mu0 + mu1 Fz, longitudinal and
+    lateral: the point-mass envelope the driver's speed plan uses."""
+    t = v.tyre
+    if isinstance(t, MagicFormulaTyreSpec):
+        p, fz0 = t.load_sensitivity, t.nominal_load
+        return (t.mu_x * t.tcc * (1 - p), t.mu_x * t.tcc * p / fz0, t.mu_y * t.tcc * (1 - p), t.mu_y * t.tcc * p / fz0)
+    return (2.9405 * t.tcc, -0.0003 * t.tcc, 2.9405 * t.tcc, -0.0003 * t.tcc)
 
 
 def initial_state(v: VehicleSpec, scene: SceneSpec) -> dict[str, object]:
@@ -209,6 +251,9 @@ def initial_state(v: VehicleSpec, scene: SceneSpec) -> dict[str, object]:
     for name, kind in STATE_MEMBERS.items():
         out[name] = np.zeros(4) if kind == VEC4 else (0 if kind == I32 else 0.0)
     out.update(vx=v0, omega=np.full(4, omega), gear=gear, fuel=v.mass.fuel)
+    if scene.track is not None:  # on the start line, pointing down the track
+        g = scene.track.geometry()
+        out.update(x=float(g.x[0]), y=float(g.y[0]), yaw=float(g.heading[0]))
     return out
 
 
@@ -223,5 +268,5 @@ def stack(rows: Sequence[dict[str, object]], members: dict[str, object]) -> dict
 
 __all__ = [
     "Corners", "PathArrays", "corners", "vehicle_params", "scene_params",
-    "sector_arrays", "road_arrays", "path_arrays", "initial_state", "stack", "PARAM_MEMBERS",
+    "sector_arrays", "road_arrays", "path_arrays", "grip_line", "initial_state", "stack", "PARAM_MEMBERS",
 ]

@@ -41,7 +41,8 @@ PARAM_MEMBERS: dict[str, object] = {
     # per-vehicle scene settings
     "dt": REAL, "v0": REAL, "seed": I32, "road_height": REAL, "max_time": REAL, "lift_time": REAL,
     "spin_limit": REAL, "max_speed": REAL, "max_yaw_rate": REAL, "off_track_margin": REAL,
-    "n_sectors": I32, "trace_every": I32, "trace_slot": I32,
+    "n_sectors": I32, "trace_every": I32, "trace_slot": I32, "plan_margin": REAL,
+    "grip": VEC4, "w_driven": REAL, "k_df_driven": REAL,
     # model structure (runtime switches: one compiled kernel serves every scene and vehicle)
     "tyre_model": I32, "road_profile": I32, "road_time": I32, "hold_still": I32, "has_path": I32,
 }
@@ -52,6 +53,7 @@ STATE_MEMBERS: dict[str, object] = {
     "zu": VEC4, "vzu": VEC4, "omega": VEC4, "spin": VEC4, "zr_prev": VEC4, "zr": VEC4,
     "steer": REAL, "drift_rate": REAL, "gear": I32, "shift_timer": REAL,
     "sector": I32, "t_sector": REAL, "path_idx": I32, "path_s": REAL, "laps": I32, "lateral_error": REAL,
+    "next_split": I32,
     "distance": REAL, "t": REAL, "fuel": REAL, "status": I32, "status_time": REAL, "lift_timer": VEC4,
     "n_trace": I32, "step": I32, "throttle": REAL, "brake": REAL, "rpm": REAL, "ax": REAL, "ay": REAL,
     "fz": VEC4, "fx": VEC4, "fy": VEC4, "slip_ratio": VEC4, "slip_angle": VEC4,
@@ -61,7 +63,7 @@ METRIC_MEMBERS: tuple[str, ...] = (
     "distance", "top_speed", "max_lateral_accel", "max_longitudinal_accel", "max_braking_decel",
     "min_wheel_load", "max_wheel_load", "max_roll", "max_pitch", "max_slip_angle", "max_slip_ratio",
     "max_drift", "final_speed", "sim_time", "fuel_used", "time_off_track", "max_lateral_error",
-    "us_n", "us_sx", "us_sy", "us_sxx", "us_sxy",
+    "us_n", "us_sx", "us_sy", "us_sxx", "us_sxy", "min_speed", "plan_lap_time",
 )
 
 SECTOR_MEMBERS: dict[str, object] = {

@@ -29,20 +29,22 @@ from .vertical import ride_step, tyre_load
 
 
 @ti.func
-def plan_speed_at(path: ti.template(), idx, speed, preview_time):
-    """Target speed from the path's speed plan, looked up one reaction time ahead."""
-    steps = ti.cast(speed * preview_time / path.ds[None], ti.i32)
+def plan_speed_at(path: ti.template(), lane, idx, speed, preview_time, min_preview):
+    """Target speed from this vehicle's speed plan, looked up one preview ahead (never less than
+    ``min_preview`` metres, so a standing start looks past its own zero-speed station)."""
+    steps = ti.cast(ti.max(speed * preview_time, min_preview) / path.ds[None], ti.i32)
     n = path.n[None]
     k = idx + steps
     if path.closed[None] != 0:
         k = k % n
     else:
         k = ti.min(k, n - 1)
-    return path.v[k]
+    return path.plan[lane, k]
 
 
 @ti.func
-def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: ti.template(), road: ti.template()):
+def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: ti.template(), road: ti.template(),
+              lane):
     dt = p.dt
     speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
 
@@ -84,7 +86,7 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     drift_rate = s.drift_rate
     v_plan = 0.0
     if p.has_path != 0:
-        v_plan = plan_speed_at(path, s.path_idx, speed, p.preview_time)
+        v_plan = plan_speed_at(path, lane, s.path_idx, speed, p.preview_time, p.min_preview)
     steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan)
     steer = rate_limit(s.steer, steer_t, p.max_steer, p.steer_rate, dt)
     tc_slip = (slip_eq_deg * p.driven).max()
@@ -215,8 +217,15 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
                 idx += n
                 s.laps -= 1
         s.path_idx = idx
+        path_s_prev = s.path_s
         s.path_s = path.ds[None] * idx + path.length[None] * s.laps
         s.lateral_error = lateral
+        if s.next_split < path.n_bounds[None]:  # timing line crossed: split time, inside the step
+            b = path.bounds[s.next_split]
+            if s.path_s >= b:
+                frac = clamp((b - path_s_prev) / ti.max(s.path_s - path_s_prev, 1e-9), 0.0, 1.0)
+                path.splits[lane, s.next_split] = s.t - dt + frac * dt
+                s.next_split += 1
     new_speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
     exit_now = sector_exit_value(sec.exit_kind, s, new_speed, s.t - s.t_sector)
     if exit_now > sec.exit_value:
@@ -283,6 +292,8 @@ def update_metrics(p: ti.template(), s: ti.template(), m: ti.template(), path: t
     m.max_slip_ratio = ti.max(m.max_slip_ratio, ti.abs(s.slip_ratio).max())
     m.max_drift = ti.max(m.max_drift, ti.abs(drift_angle(s.vx, s.vy, speed)))
     m.final_speed = speed
+    if s.distance > 10.0:
+        m.min_speed = ti.min(m.min_speed, speed)
     m.sim_time = s.t
     m.fuel_used = p.fuel0 - s.fuel
     if p.has_path != 0:

@@ -1,0 +1,1 @@
+"""Reference implementations of the device step (test oracles and benchmark baselines)."""
