@@ -114,11 +114,15 @@ def fit_chunk(requested: int, loaded: LoadedScene, budget: int, fp: str = "f32")
     for b in BUCKETS:
         if b < requested and launch_bytes(b, loaded, fp) <= budget:
             return b
-    n = min(requested, 63)
-    while n >= 1:
-        if launch_bytes(n, loaded, fp) <= budget:
-            return n
-        n //= 2
+    lo, hi = 0, min(requested, 63)  # below the smallest bucket the estimate grows linearly: bisect
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if launch_bytes(mid, loaded, fp) <= budget:
+            lo = mid
+        else:
+            hi = mid - 1
+    if lo >= 1:
+        return lo
     one = launch_bytes(1, loaded, fp)
     what = ""
     if traced(loaded):
