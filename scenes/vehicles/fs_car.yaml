@@ -78,5 +78,5 @@ driver:
   counter_steer_gain: 0.05
   max_steer_deg: 30.0
   max_steer_rate_deg_s: 360.0
-  preview_time: 0.5
+  preview_time: 0.3
   min_preview: 3.0

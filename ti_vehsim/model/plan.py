@@ -31,14 +31,18 @@ def engine_force_max(p: ti.template(), v):
 
 
 @ti.func
-def envelope(p: ti.template(), v):
-    """Point-mass limits at speed v: lateral force, drive force and braking force available [N]."""
+def envelope(p: ti.template(), v, ay):
+    """Point-mass limits at speed v and lateral acceleration ay: lateral force, drive force and braking
+    force available [N]. Lateral load transfer (m ay h / track, half on each axle) costs grip on
+    load-sensitive tyres: sum of (mu0 + mu1 Fz_i) Fz_i over the four wheels."""
     v2 = v * v
-    normal = (p.m_dry + p.fuel0) * G + (p.k_df_f + p.k_df_r) * v2
+    m = p.m_dry + p.fuel0
+    normal = m * G + (p.k_df_f + p.k_df_r) * v2
     fz = normal / 4.0
+    track = 0.5 * ((p.yc[0] - p.yc[1]) + (p.yc[2] - p.yc[3]))
+    dfz = ti.min(0.5 * m * ti.abs(ay) * p.cg_h / track, fz)  # per axle, each side
     mux = ti.max(p.grip[0] + p.grip[1] * fz, 0.05)
-    muy = ti.max(p.grip[2] + p.grip[3] * fz, 0.05)
-    fy = p.plan_margin * muy * normal
+    fy = p.plan_margin * ti.max(p.grip[2] * normal + p.grip[3] * (4.0 * fz * fz + 4.0 * dfz * dfz), 0.05 * normal)
     fx = p.plan_margin * mux * normal
     traction = p.plan_margin * mux * (p.w_driven + p.k_df_driven * v2)
     return fy, ti.min(engine_force_max(p, v), traction), ti.min(fx, p.tb.sum() / p.radius)
@@ -65,9 +69,9 @@ def plan_lane(p: ti.template(), path: ti.template(), lane):
         kap = ti.abs(path.curvature[k])
         v = V_CAP
         if kap > 1e-5:
-            for _ in range(16):
-                fy, _d, _b = envelope(p, v)
-                v = ti.min(ti.sqrt(fy / (m * kap)), V_CAP)
+            for _ in range(24):
+                fy, _d, _b = envelope(p, v, v * v * kap)
+                v = 0.5 * v + 0.5 * ti.min(ti.sqrt(fy / (m * kap)), V_CAP)
         path.plan[lane, k] = v
         if v < v_min:
             v_min = v
@@ -81,7 +85,7 @@ def plan_lane(p: ti.template(), path: ti.template(), lane):
     for j in range(steps):  # forward: accelerate out of every corner
         k = (start + j) % n
         k1 = (k + 1) % n
-        fy, drive, _b = envelope(p, v)
+        fy, drive, _b = envelope(p, v, v * v * path.curvature[k])
         a = (drive * friction_left(p, v, path.curvature[k], fy) - p.k_drag * v * v) / m
         v = ti.min(ti.sqrt(ti.max(v * v + 2.0 * a * ds, 0.0)), path.plan[lane, k1])
         path.plan[lane, k1] = v
@@ -90,7 +94,7 @@ def plan_lane(p: ti.template(), path: ti.template(), lane):
     for j in range(steps):  # backward: brake into every corner
         k = (start_b - j + n) % n
         k0 = (k - 1 + n) % n
-        fy, _d, brake = envelope(p, v)
+        fy, _d, brake = envelope(p, v, v * v * path.curvature[k])
         a = (brake * friction_left(p, v, path.curvature[k], fy) + p.k_drag * v * v) / m
         v = ti.min(ti.sqrt(v * v + 2.0 * a * ds), path.plan[lane, k0])
         path.plan[lane, k0] = v

@@ -163,21 +163,20 @@ def tyre_forces(sx, sy, fz, p):
 
 
 def _take(table, k):
-    """table[i, k[i]] for each vehicle i (k an (N, 1) integer column) -> (N, 1)."""
+    """table[i, k[i, j]] for each vehicle i (k an (N, m) integer array) -> (N, m)."""
     return table[np.arange(table.shape[0])[:, None], k]
 
 
 def table_torque(p, rpm):
-    """Linear interpolation in the (strictly increasing) table; the interval is the one the kernel's
-    search loop finds: tq_rpm[k-1] <= rpm < tq_rpm[k] with k < n_tq."""
+    """Linear interpolation in the (strictly increasing) table at rpm (N, m); the interval is the one the
+    kernel's search loop finds: tq_rpm[k-1] <= rpm < tq_rpm[k] with k < n_tq."""
     n = p.n_tq
     last = _take(p.tq_val, n - 1)
-    k = np.sum((p.tq_rpm <= rpm) & (np.arange(p.tq_rpm.shape[1]) < n), axis=1, keepdims=True)
+    used = (np.arange(p.tq_rpm.shape[1]) < n)[:, None, :]
+    k = np.sum((p.tq_rpm[:, None, :] <= rpm[:, :, None]) & used, axis=2)
     k = np.minimum(np.maximum(k, 1), n - 1)
-    r0 = _take(p.tq_rpm, k - 1)
-    r1 = _take(p.tq_rpm, k)
-    v0 = _take(p.tq_val, k - 1)
-    v1 = _take(p.tq_val, k)
+    r0, r1 = _take(p.tq_rpm, k - 1), _take(p.tq_rpm, k)
+    v0, v1 = _take(p.tq_val, k - 1), _take(p.tq_val, k)
     inner = v0 + (v1 - v0) * (rpm - r0) / (r1 - r0)
     tq = np.where(rpm > p.tq_rpm[:, 0:1], inner, p.tq_val[:, 0:1])
     return np.where(rpm >= _take(p.tq_rpm, n - 1), last, tq)
@@ -442,6 +441,79 @@ def rate_limit(current, target, max_angle, max_rate, dt):
 
 
 # ------------------------------------------------------------------------------------------------
+# the driver's speed plan (model/plan.py)
+# ------------------------------------------------------------------------------------------------
+
+V_CAP = 120.0
+
+
+def engine_force_max(p, v):
+    best = np.zeros_like(v)
+    for k in range(p.ratios.shape[1]):
+        ratio = p.ratios[:, k:k + 1]
+        rpm = np.maximum(v / p.radius * ratio * RPM, p.clutch_rpm)
+        ok = (k < p.n_gears) & (rpm < p.rev_limit)
+        best = np.where(ok, np.maximum(best, table_torque(p, rpm) * ratio * p.eff / p.radius), best)
+    return best
+
+
+def envelope(p, v):
+    v2 = v * v
+    normal = (p.m_dry + p.fuel0) * G + (p.k_df_f + p.k_df_r) * v2
+    fz = normal / 4.0
+    mux = np.maximum(p.grip[:, 0:1] + p.grip[:, 1:2] * fz, 0.05)
+    muy = np.maximum(p.grip[:, 2:3] + p.grip[:, 3:4] * fz, 0.05)
+    fy = p.plan_margin * muy * normal
+    fx = p.plan_margin * mux * normal
+    traction = p.plan_margin * mux * (p.w_driven + p.k_df_driven * v2)
+    return fy, np.minimum(engine_force_max(p, v), traction), np.minimum(fx, sum4(p.tb) / p.radius)
+
+
+def friction_left(p, v, kappa, fy_max):
+    m = p.m_dry + p.fuel0
+    u = m * v * v * np.abs(kappa) / np.maximum(fy_max, 1e-6)
+    return np.sqrt(np.maximum(1.0 - u * u, 0.0))
+
+
+def plan_lanes(p, path):
+    """Every vehicle's speed plan along the path (N, n) and the plan's lap (or run) time (N, 1)."""
+    n, ds, closed = path.n, path.ds, path.closed
+    m = p.m_dry + p.fuel0
+    rows = np.arange(len(m))[:, None]
+    kap = np.abs(path.curvature)[None, :]
+    plan = np.full((len(m), n), V_CAP, dtype=m.dtype)
+    for _ in range(16):  # apex speeds by fixed-point iteration, all stations at once
+        fy, _d, _b = envelope(p, plan)
+        plan = np.where(kap > 1e-5, np.minimum(np.sqrt(fy / (m * kap)), V_CAP), plan)
+    k_min = np.argmin(plan, axis=1)[:, None]  # the first of the slowest (the kernel's strict <)
+    start = k_min if closed else np.zeros_like(k_min)
+    steps = n if closed else n - 1
+    v = plan[rows, start]
+    if not closed:
+        v = np.minimum(p.v0, v)
+        plan[:, 0:1] = v
+    for j in range(steps):  # forward: accelerate out of every corner
+        k = (start + j) % n
+        k1 = (k + 1) % n
+        fy, drive, _b = envelope(p, v)
+        a = (drive * friction_left(p, v, path.curvature[k], fy) - p.k_drag * v * v) / m
+        v = np.minimum(np.sqrt(np.maximum(v * v + 2.0 * a * ds, 0.0)), plan[rows, k1])
+        plan[rows, k1] = v
+    start_b = k_min if closed else np.full_like(k_min, n - 1)
+    v = plan[rows, start_b]
+    for j in range(steps):  # backward: brake into every corner
+        k = (start_b - j + n) % n
+        k0 = (k - 1 + n) % n
+        fy, _d, brake = envelope(p, v)
+        a = (brake * friction_left(p, v, path.curvature[k], fy) + p.k_drag * v * v) / m
+        v = np.minimum(np.sqrt(v * v + 2.0 * a * ds), plan[rows, k0])
+        plan[rows, k0] = v
+    ks = np.arange(steps)
+    terms = 2.0 * ds / np.maximum(plan[:, ks] + plan[:, (ks + 1) % n], 1e-3)
+    return plan, np.add.accumulate(terms, axis=1)[:, -1:]  # sequential sum, as the kernel's +=
+
+
+# ------------------------------------------------------------------------------------------------
 # one step (model/step.py)
 # ------------------------------------------------------------------------------------------------
 
@@ -468,11 +540,12 @@ def wheel_spin(p, omega, u_w, u_new, kx, fx_w, t_drive, t_friction, inertia, dt)
     return np.where(omega != 0.0, rolling, stopped)
 
 
-def plan_speed_at(path, idx, speed, preview_time):
-    steps = (speed * preview_time / path.ds).astype(np.int32)
+def plan_speed_at(path, plan, lane, idx, speed, preview_time, min_preview):
+    """This vehicle's planned speed one preview ahead (never less than ``min_preview`` metres)."""
+    steps = (np.maximum(speed * preview_time, min_preview) / path.ds).astype(np.int32)
     k = idx + steps
     k = np.mod(k, path.n) if path.closed else np.minimum(k, path.n - 1)
-    return path.v[k]
+    return plan[lane, k]
 
 
 def step_lane(p, s, scene):
@@ -514,7 +587,8 @@ def step_lane(p, s, scene):
     drift_rate = s.drift_rate
     v_plan = np.zeros_like(speed)
     if (p.has_path != 0).any():
-        v_plan = np.where(p.has_path != 0, plan_speed_at(path, s.path_idx, speed, p.preview_time), 0.0)
+        v_plan = np.where(p.has_path != 0, plan_speed_at(path, scene.plan, p.lane, s.path_idx, speed, p.preview_time,
+                                                                 p.min_preview), 0.0)
     steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan)
     steer = rate_limit(s.steer, steer_t, p.max_steer, p.steer_rate, dt)
     tc_slip = max4(slip_eq_deg * p.driven)
@@ -607,8 +681,18 @@ def step_lane(p, s, scene):
         on = p.has_path != 0
         s.path_idx = np.where(on, idx, s.path_idx)
         s.laps = np.where(on, laps, s.laps)
+        path_s_prev = s.path_s
         s.path_s = np.where(on, path.ds * s.path_idx.astype(real) + path.length * s.laps.astype(real), s.path_s)
         s.lateral_error = np.where(on, lateral, s.lateral_error)
+        if path.n_bounds:  # timing line crossed: split time, inside the step
+            pending = on & (s.next_split < path.n_bounds)
+            b = path.bounds[np.minimum(s.next_split, path.n_bounds - 1)]
+            hit = pending & (s.path_s >= b)
+            if hit.any():
+                frac = clamp((b - path_s_prev) / np.maximum(s.path_s - path_s_prev, 1e-9), 0.0, 1.0)
+                rows = np.nonzero(hit[:, 0])[0]
+                scene.splits[p.lane[rows, 0], s.next_split[rows, 0]] = (s.t - dt + frac * dt)[rows, 0]
+                s.next_split = np.where(hit, s.next_split + 1, s.next_split)
     new_speed = np.sqrt(s.vx * s.vx + s.vy * s.vy)
     exit_now = sector_exit_value(sec.exit_kind, s, new_speed, s.t - s.t_sector)
     crossed = exit_now > sec.exit_value
@@ -665,6 +749,7 @@ def update_metrics(p, s, m, path):
     m.max_slip_ratio = np.maximum(m.max_slip_ratio, max4(np.abs(s.slip_ratio)))
     m.max_drift = np.maximum(m.max_drift, np.abs(drift_angle(s.vx, s.vy, speed)))
     m.final_speed = speed
+    m.min_speed = np.where(s.distance > 10.0, np.minimum(m.min_speed, speed), m.min_speed)
     m.sim_time = s.t
     m.fuel_used = p.fuel0 - s.fuel
     if (p.has_path != 0).any():
