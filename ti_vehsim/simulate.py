@@ -41,6 +41,7 @@ class RunResult:
     trace: pd.DataFrame | None = None
     geometry: dict[str, Any] = field(default_factory=dict)
     scene: str = ""
+    plan: np.ndarray | None = None  # the driver's planned speed at each path station (traced runs)
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -120,6 +121,7 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
         cb = lambda done, running: on_progress(n - running, n)  # noqa: E731
     batch.run(max_steps, chunk_steps, cb)
     metrics, state, traces, splits = batch.download()
+    plans = batch.path.plan.to_numpy() if (traced and first.scene.track is not None) else None
     out = []
     for lane, ls in enumerate(loaded):
         code = int(state["status"][lane])
@@ -151,7 +153,8 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
             m.update(step_steer_metrics(trace, ls))
         for k in ALL_METRICS:
             m.setdefault(k, float("nan"))
-        out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls), ls.scene.name))
+        plan = plans[lane, : len(path.x)].copy() if (plans is not None and trace is not None) else None
+        out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls), ls.scene.name, plan))
     return out
 
 

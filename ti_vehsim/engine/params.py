@@ -188,7 +188,7 @@ class PathArrays:
     timed_sectors: tuple[int, ...] = ()
 
 
-MAX_SPLITS = 64
+MAX_SPLITS = 128
 
 
 def _laps_needed(scene: SceneSpec) -> float:
