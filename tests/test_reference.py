@@ -61,8 +61,10 @@ def _compare(scene, overrides, rtol=RTOL, skip=SLIP_ANGLE):
         for k, v in run.metrics.items():
             if k in ref.metrics and k not in skip and not (k == "max_slip_angle" and "slip_angle_fl" in skip):
                 w = float(ref.metrics[k][lane])
-                if k == "min_wheel_load" and w > 1e29:
-                    w = float("nan")
+                if k in ("min_wheel_load", "min_speed") and w > 1e29:
+                    w = float("nan")  # simulate() reports an unset minimum as NaN
+                if k == "plan_lap_time" and not math.isfinite(v):
+                    continue  # simulate() reports it for track scenes only
                 assert v == pytest.approx(w, rel=rtol, abs=1e-12, nan_ok=True), (lane, k)
         ug = _understeer(ref.metrics, lane)
         assert run.metrics["understeer_gradient_deg_per_g"] == pytest.approx(ug, rel=1e-7, abs=1e-9, nan_ok=True)
@@ -152,3 +154,13 @@ def test_post_rig(write_scene, name, keys):
     runs, _ = _compare(path, {})
     assert runs[0].status == "ok"
     assert math.isfinite(runs[0].metrics["max_roll"])
+
+
+def test_track_speed_plan_skidpad_start():
+    """Track driving (first 3 s of the FS skidpad): each vehicle's speed plan computed at reset, pure
+    pursuit of the centreline at the planned speed; two plan margins in one batch."""
+    runs, ref = _compare(SCENES / "fs_skidpad.yaml", [{"limits.max_time": 3.0},
+                                                      {"limits.max_time": 3.0, "manoeuvre.plan_margin": 0.8}])
+    assert all(r.status == "timeout" for r in runs)
+    for lane, r in enumerate(runs):
+        assert r.metrics["plan_lap_time"] == pytest.approx(float(ref.metrics["plan_lap_time"][lane]), rel=RTOL)

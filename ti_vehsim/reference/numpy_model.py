@@ -457,13 +457,17 @@ def engine_force_max(p, v):
     return best
 
 
-def envelope(p, v):
+def envelope(p, v, ay):
+    """Point-mass limits at speed v and lateral acceleration ay: lateral, drive and braking force."""
     v2 = v * v
-    normal = (p.m_dry + p.fuel0) * G + (p.k_df_f + p.k_df_r) * v2
+    m = p.m_dry + p.fuel0
+    normal = m * G + (p.k_df_f + p.k_df_r) * v2
     fz = normal / 4.0
+    track = 0.5 * ((p.yc[:, 0:1] - p.yc[:, 1:2]) + (p.yc[:, 2:3] - p.yc[:, 3:4]))
+    dfz = np.minimum(0.5 * m * np.abs(ay) * p.cg_h / track, fz)  # per axle, each side
     mux = np.maximum(p.grip[:, 0:1] + p.grip[:, 1:2] * fz, 0.05)
-    muy = np.maximum(p.grip[:, 2:3] + p.grip[:, 3:4] * fz, 0.05)
-    fy = p.plan_margin * muy * normal
+    fy = p.plan_margin * np.maximum(p.grip[:, 2:3] * normal + p.grip[:, 3:4] * (4.0 * fz * fz + 4.0 * dfz * dfz),
+                                    0.05 * normal)
     fx = p.plan_margin * mux * normal
     traction = p.plan_margin * mux * (p.w_driven + p.k_df_driven * v2)
     return fy, np.minimum(engine_force_max(p, v), traction), np.minimum(fx, sum4(p.tb) / p.radius)
@@ -482,9 +486,9 @@ def plan_lanes(p, path):
     rows = np.arange(len(m))[:, None]
     kap = np.abs(path.curvature)[None, :]
     plan = np.full((len(m), n), V_CAP, dtype=m.dtype)
-    for _ in range(16):  # apex speeds by fixed-point iteration, all stations at once
-        fy, _d, _b = envelope(p, plan)
-        plan = np.where(kap > 1e-5, np.minimum(np.sqrt(fy / (m * kap)), V_CAP), plan)
+    for _ in range(24):  # apex speeds by damped fixed-point iteration, all stations at once
+        fy, _d, _b = envelope(p, plan, plan * plan * kap)
+        plan = np.where(kap > 1e-5, 0.5 * plan + 0.5 * np.minimum(np.sqrt(fy / (m * kap)), V_CAP), plan)
     k_min = np.argmin(plan, axis=1)[:, None]  # the first of the slowest (the kernel's strict <)
     start = k_min if closed else np.zeros_like(k_min)
     steps = n if closed else n - 1
@@ -495,7 +499,7 @@ def plan_lanes(p, path):
     for j in range(steps):  # forward: accelerate out of every corner
         k = (start + j) % n
         k1 = (k + 1) % n
-        fy, drive, _b = envelope(p, v)
+        fy, drive, _b = envelope(p, v, v * v * path.curvature[k])
         a = (drive * friction_left(p, v, path.curvature[k], fy) - p.k_drag * v * v) / m
         v = np.minimum(np.sqrt(np.maximum(v * v + 2.0 * a * ds, 0.0)), plan[rows, k1])
         plan[rows, k1] = v
@@ -504,7 +508,7 @@ def plan_lanes(p, path):
     for j in range(steps):  # backward: brake into every corner
         k = (start_b - j + n) % n
         k0 = (k - 1 + n) % n
-        fy, _d, brake = envelope(p, v)
+        fy, _d, brake = envelope(p, v, v * v * path.curvature[k])
         a = (brake * friction_left(p, v, path.curvature[k], fy) + p.k_drag * v * v) / m
         v = np.minimum(np.sqrt(v * v + 2.0 * a * ds), plan[rows, k0])
         plan[rows, k0] = v
@@ -801,9 +805,11 @@ def _scene(sectors: Mapping, road: Mapping, path: P.PathArrays, real) -> SimpleN
                          ramp=real(road["ramp"]), band_amp=np.asarray(road["band_amp"], real),
                          band_n=np.asarray(road["band_n"], real),
                          side_mask=[real(v) for v in np.asarray(road["side_mask"])])
-    pth = SimpleNamespace(x=np.asarray(path.x, real), y=np.asarray(path.y, real), v=np.asarray(path.v, real),
-                          w=np.asarray(path.w, real), n=int(len(path.x)), ds=real(path.ds), length=real(path.length),
-                          closed=bool(path.closed))
+    bounds = np.asarray(path.bounds, real)[:P.MAX_SPLITS]
+    pth = SimpleNamespace(x=np.asarray(path.x, real), y=np.asarray(path.y, real),
+                          curvature=np.asarray(path.curvature, real), w=np.asarray(path.w, real), n=int(len(path.x)),
+                          ds=real(path.ds), length=real(path.length), closed=bool(path.closed), bounds=bounds,
+                          n_bounds=len(bounds))
     return SimpleNamespace(sectors=SimpleNamespace(**sec), road=rd, path=pth)
 
 
@@ -821,7 +827,11 @@ class NumpyBatch:
         self.s = _columns(state, STATE_MEMBERS, self.real, n)
         self.m = SimpleNamespace(**{k: np.zeros((n, 1), self.real) for k in METRIC_MEMBERS})
         self.m.min_wheel_load[:] = 1e30
+        self.m.min_speed[:] = 1e30
+        self.p.lane = np.arange(n)[:, None]  # a vehicle's row in the per-vehicle plan and split arrays
         self.scene = _scene(sectors, road, path, self.real)
+        self.scene.plan = np.zeros((n, self.scene.path.n), self.real)
+        self.scene.splits = np.zeros((n, P.MAX_SPLITS))
         slots = self.p.trace_slot[:, 0]
         n_slots = int(slots.max()) + 1 if (slots >= 0).any() else 0
         self.traces = np.zeros((n_slots, n_trace, len(TRACE_CHANNELS)))
@@ -835,6 +845,12 @@ class NumpyBatch:
         s.zr = np.where(run, zr, s.zr)
         s.fz = np.where(run, p.ft0, s.fz)
         s.n_trace = np.where(run, 0, s.n_trace).astype(np.int32)
+        if (run & (p.has_path != 0)).any():  # each vehicle's speed plan (model/plan.py)
+            with np.errstate(all="ignore"):
+                plan, t_plan = plan_lanes(p, self.scene.path)
+            use = run & (p.has_path != 0)
+            self.scene.plan[use[:, 0]] = plan[use[:, 0]]
+            self.m.plan_lap_time = np.where(use, t_plan, self.m.plan_lap_time)
         self._record(p, s, run & (p.trace_slot >= 0))
 
     def _record(self, p, s, mask) -> None:
@@ -883,14 +899,14 @@ class NumpyBatch:
         return done
 
     def results(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
-        """(metrics, state, traces) shaped like ``engine.batch.Batch.download``: (N,) / (N, k), float64."""
+        """(metrics, state, traces, splits) shaped like ``engine.batch.Batch.download``, float64."""
         def flat(ns, kinds):
             out = {}
             for k, v in vars(ns).items():
                 a = v[:, 0] if v.shape[1] == 1 and kinds.get(k) != VEC4 else v
                 out[k] = a.astype(np.int64) if a.dtype == np.int32 else a.astype(np.float64)
             return out
-        return flat(self.m, {}), flat(self.s, STATE_MEMBERS), self.traces
+        return flat(self.m, {}), flat(self.s, STATE_MEMBERS), self.traces, self.scene.splits.copy()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -904,6 +920,7 @@ class SceneResult:
     state: dict[str, np.ndarray]
     traces: list  # one DataFrame-like dict of channel -> array per vehicle
     steps: int
+    splits: np.ndarray  # (N, MAX_SPLITS) split times at the path's timing boundaries
 
 
 def build_batch(loaded: Sequence[Any], fp: str = "f64", traced: bool = True) -> tuple[NumpyBatch, int]:
@@ -919,7 +936,7 @@ def build_batch(loaded: Sequence[Any], fp: str = "f64", traced: bool = True) -> 
         srow.append(P.initial_state(ls.vehicle, ls.scene))
     max_steps = max(int(math.ceil(ls.scene.limits.max_time / ls.scene.dt)) + 2 for ls in loaded)
     n_trace = max(int(math.ceil(max_steps / r["trace_every"])) + 3 for r in prow) if traced else 0
-    batch = NumpyBatch(P.stack(prow, PARAM_MEMBERS), P.stack(srow, STATE_MEMBERS), P.sector_arrays(first.scene),
+    batch = NumpyBatch(P.stack(prow, PARAM_MEMBERS), P.stack(srow, STATE_MEMBERS), P.sector_arrays(first.scene, path),
                        P.road_arrays(first.scene), path, fp=fp, n_trace=n_trace)
     return batch, max_steps
 
@@ -933,12 +950,12 @@ def run_scene(scene, overrides: Mapping[str, Any] | Sequence[Mapping[str, Any]] 
     loaded = [load_scene(scene, o) for o in sets]
     batch, max_steps = build_batch(loaded, fp)
     steps = batch.run(max_steps)
-    metrics, state, traces = batch.results()
+    metrics, state, traces, splits = batch.results()
     out = []
     for lane in range(batch.n):
         k = int(state["n_trace"][lane])
         out.append({c: traces[lane, :k, j] for j, c in enumerate(TRACE_CHANNELS)})
-    return SceneResult(metrics, state, out, steps)
+    return SceneResult(metrics, state, out, steps, splits)
 
 
 __all__ = ["NumpyBatch", "SceneResult", "build_batch", "run_scene", "step_lane", "check_status", "update_metrics"]
