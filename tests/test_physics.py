@@ -266,3 +266,13 @@ def test_thesis_acceleration_rises_with_driver_mass():
     t = [r.metrics["event_time"] for r in runs]
     assert all(np.diff(t) > 0)
     assert t[2] == pytest.approx(5.8, rel=0.03)  # thesis: ~5.8 s with a 70 kg driver
+
+
+def test_thesis_slalom_softer_suspension_rolls_more_and_is_not_faster():
+    halved = {"vehicle.suspension.front.spring_rate": 31000.0, "vehicle.suspension.rear.spring_rate": 35500.0,
+              "vehicle.suspension.front.damping": 10300.0, "vehicle.suspension.rear.damping": 14000.0}
+    std, soft = simulate("scenes/thesis_slalom.yaml", [{}, halved], fp=FP, traces=False)
+    assert std.status == soft.status == "ok"
+    assert soft.metrics["max_roll"] > 1.4 * std.metrics["max_roll"]
+    # thesis: 41.63 s vs 41.44 s; here the difference is smaller (MODEL.md says why), but not negative
+    assert 0.0 <= soft.metrics["event_time"] - std.metrics["event_time"] < 0.5
