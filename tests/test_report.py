@@ -20,7 +20,7 @@ from scipy import stats as sps
 from ti_vehsim.report import build_report, compute_tables
 from ti_vehsim.report import stats as S
 
-MASS, TYRE, DF = "vehicle.driver_mass", "vehicle.tyre", "vehicle.aero.downforce_rear"
+MASS, TYRE, DF = "vehicle.mass.driver", "vehicle.tyre", "vehicle.aero.downforce_rear"
 TYRE_EFFECT = -0.21  # tyre B is 0.21 s faster on every scene
 MASS_SLOPE = 0.004  # s per kg
 

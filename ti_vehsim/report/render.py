@@ -25,7 +25,7 @@ __all__ = ["build_report", "compute_tables", "THESIS_FACTORS"]
 
 #: factor path -> (figure title, x-axis label) for the thesis figures (with metric event_time)
 THESIS_FACTORS = {
-    "vehicle.driver_mass": ("Time to 100 m vs driver mass", "driver mass (kg)"),
+    "vehicle.mass.driver": ("Time to 100 m vs driver mass", "driver mass (kg)"),
     "vehicle.powertrain.upshift_rpm": ("Time to 100 m vs upshift rpm", "upshift speed (rpm)"),
 }
 THESIS_METRIC = "event_time"

@@ -1,0 +1,30 @@
+"""`ti-vehsim replay` end to end: a scene and a sweep run re-simulated with traces and exported."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from conftest import ROOT, SCENES
+
+
+def _cli(*args, check=True):
+    return subprocess.run([sys.executable, "-m", "ti_vehsim", *args], capture_output=True, text=True, cwd=ROOT,
+                          check=check, timeout=600)
+
+
+def test_replay_a_sweep_run_against_a_ghost_and_export(tmp_path):
+    out = tmp_path / "sweep"
+    _cli("sweep", "sweeps/thesis_driver_mass.yaml", "--out", str(out), "--limit", "3", "--quiet")
+    html = tmp_path / "replay.html"
+    _cli("replay", str(out), "--run", "0", "--vs", "2", "--export", str(html))
+    text = html.read_text()
+    assert html.stat().st_size > 100_000 and "<html" in text.lower()
+    bad = _cli("replay", str(out), "--run", "99", "--export", str(html), check=False)
+    assert bad.returncode == 2 and "has runs 0..2" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_replay_a_scene_with_overrides(tmp_path):
+    html = tmp_path / "scene.html"
+    _cli("replay", str(SCENES / "fs_accel_75m.yaml"), "--set", "vehicle.mass.driver=60", "--export", str(html))
+    assert html.stat().st_size > 100_000
