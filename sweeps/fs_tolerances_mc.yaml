@@ -1,5 +1,7 @@
-# Monte-Carlo of manufacturing tolerances and driver variation on the FS car: masses, CG position
-# and spring rates scattered about their nominal values (means default to the vehicle file's).
+# Monte-Carlo of manufacturing tolerances and driver variation on the FS car, acceleration event:
+# masses, CG position and spring rates scattered about their nominal values (means default to the
+# vehicle file's). 20 000 cars (about a minute on 2 cores); the same tolerances over the 22-lap
+# endurance are in fs_tolerances_endurance_mc.yaml. tests/test_sweep_soak.py runs this one.
 name: fs_tolerances_mc
 description: FS car manufacturing tolerances (mass, CG, spring rates) and driver mass, Monte-Carlo, acceleration event
 scenes: [../scenes/fs_accel_75m.yaml]
