@@ -326,7 +326,7 @@ def unpack_host(A: np.ndarray, lay: list) -> dict[str, np.ndarray]:
 
 def capacity_for(n: int) -> int:
     """Batch sizes come in a few buckets so a process compiles the kernel only a few times."""
-    for cap in (64, 1024, 4096, 16384):
+    for cap in (4096, 16384):  # few sizes: each new size is a fresh compile of the kernel
         if n <= cap:
             return cap
     return 1 << math.ceil(math.log2(n))
