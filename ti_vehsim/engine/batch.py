@@ -11,8 +11,10 @@ unused lanes are parked, traces travel as ndarrays (any length without recompili
 transfers go through one packed upload and one packed download kernel.
 """
 
+import contextlib
 import math
 import os
+import sys
 
 import numpy as np
 import taichi as ti
@@ -65,8 +67,9 @@ def ensure_init(arch: str = "cpu", fp: str = "f32") -> DeviceTypes:
         raise ValueError(f"fp must be f32 or f64, got {fp!r}")
     real = ti.f32 if fp == "f32" else ti.f64
     cache = os.environ.get("TI_VEHSIM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ti_vehsim"))
-    ti.init(arch=archs[arch], default_fp=real, offline_cache=True, offline_cache_file_path=cache,
-            log_level=ti.WARN, fast_math=False, unrolling_limit=0)
+    with contextlib.redirect_stdout(sys.stderr):  # "[Taichi] Starting on arch=..." is a print
+        ti.init(arch=archs[arch], default_fp=real, offline_cache=True, offline_cache_file_path=cache,
+                log_level=ti.WARN, fast_math=False, unrolling_limit=0)
     if arch != "cpu" and ti.lang.impl.current_cfg().arch == ti.x64:
         raise RuntimeError(f"arch {arch} was asked for but Taichi fell back to the CPU (no such device here)")
     types = make_types(real)
