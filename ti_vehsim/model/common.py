@@ -9,13 +9,7 @@ PI = 3.141592653589793
 DEG = PI / 180.0
 
 # Wheel order FL, FR, RL, RR. Static per-corner facts used in ti.static loops.
-IS_FRONT = (1.0, 1.0, 0.0, 0.0)
 IS_LEFT = (1.0, 0.0, 1.0, 0.0)
-
-
-@ti.func
-def vec4(a, b, c, d):
-    return ti.Vector([a, b, c, d])
 
 
 @ti.func

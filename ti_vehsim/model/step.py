@@ -13,8 +13,6 @@ import taichi as ti
 from . import common as c
 from .common import G, RPM, atan, clamp
 from .driver import (
-    EXIT_PATH,
-    STEER_PATH,
     drift_angle,
     path_track,
     rate_limit,
@@ -124,7 +122,6 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     mz = (p.xc * fy_b - p.yc * fx_b).sum()
     ax = fx_tot / mass
     ay = fy_tot / mass
-    dist_prev = s.distance
     if p.hold_still == 0:
         s.vx += dt * (ax + s.yaw_rate * s.vy)
         s.vy += dt * (ay - s.yaw_rate * s.vx)
