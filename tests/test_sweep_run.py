@@ -196,3 +196,68 @@ def test_cli_errors_are_one_message_and_exit_2(tmp_path, reference):
     assert "did you mean 'vehicle.mass.driver'" in subprocess.run(
         [sys.executable, "-m", "ti_vehsim", "sweep", str(bad), "--out", str(tmp_path / "o")],
         capture_output=True, text=True, cwd=ROOT, timeout=120).stderr
+
+
+def test_resume_refuses_changed_scene_or_vehicle_and_works_from_another_folder(tmp_path, monkeypatch):
+    import shutil
+
+    (tmp_path / "scenes" / "vehicles").mkdir(parents=True)
+    shutil.copy(THESIS, tmp_path / "scenes" / "thesis_accel_100m.yaml")
+    shutil.copy(ROOT / "scenes" / "vehicles" / "thesis_car.yaml", tmp_path / "scenes" / "vehicles")
+    (tmp_path / "sweeps").mkdir()
+    f = write(tmp_path / "sweeps" / "s.yaml", {
+        "name": "s", "scenes": ["../scenes/thesis_accel_100m.yaml"],
+        "factors": [{"path": "vehicle.mass.driver", "range": [0.0, 120.0]}],
+        "design": {"method": "lhs", "n": 100, "seed": 1}, "metrics": ["event_time"]})
+
+    def stop(info):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        ti_vehsim.run_sweep(f, tmp_path / "out", chunk=64, on_chunk=stop)
+    veh = tmp_path / "scenes" / "vehicles" / "thesis_car.yaml"
+    text = veh.read_text()
+    veh.write_text(text.replace("sprung: 165.0", "sprung: 166.0"))
+    with pytest.raises(SweepError, match=r"vehicles/thesis_car.yaml changed since this sweep started"):
+        ti_vehsim.run_sweep(f, tmp_path / "out", resume=True)
+    veh.write_text(text)
+    monkeypatch.chdir(tmp_path / "sweeps")  # the manifest does not depend on the working folder
+    df = ti_vehsim.run_sweep("s.yaml", tmp_path / "out", resume=True)
+    assert list(df["run_id"]) == list(range(100)) and (df["status"] == "ok").all()
+
+
+def test_saltelli_sweep_feeds_the_report_sobol_indices(tmp_path):
+    from ti_vehsim.report import stats as S
+
+    f = write(tmp_path / "sal.yaml", {
+        "name": "sal", "scenes": [THESIS],
+        "factors": [{"path": "vehicle.mass.driver", "range": [0.0, 120.0]},
+                    {"path": "vehicle.powertrain.final_drive", "range": [2.6, 3.4]},
+                    {"path": "vehicle.tyre.tcc", "range": [0.6, 0.8]}],
+        "design": {"method": "saltelli", "n": 64, "seed": 2}, "metrics": ["event_time"]})
+    ti_vehsim.run_sweep(f, tmp_path / "out")
+    sw = S.load_sweep(tmp_path / "out")
+    assert sw.design == {"method": "saltelli", "n": 64, "seed": 2, "scramble": True, "calc_second_order": True}
+    assert sw.factor_info["vehicle.tyre.tcc"]["bounds"] == [0.6, 0.8]
+    res = S.sobol_indices(sw.results, sw.factors, "event_time", sw.design, num_resamples=50)
+    assert list(res["factor"]) == sw.factors and res["ST"].notna().all()
+    assert res.set_index("factor")["ST"]["vehicle.mass.driver"] > 0.05
+
+
+def test_random_road_replicates_use_common_random_numbers(tmp_path):
+    f = write(tmp_path / "road.yaml", {
+        "name": "road", "scenes": [THESIS],
+        "factors": [{"path": "vehicle.mass.driver", "levels": [50.0, 90.0]}],
+        "replicates": {"n": 3, "random_road": True, "roughness_class": "C"},
+        "metrics": ["event_time", "max_pitch"]})
+    df = ti_vehsim.run_sweep(f, tmp_path / "out")
+    assert len(df) == 6 and (df["status"] == "ok").all()
+    # the same replicate drives the same road at every design point ...
+    assert df.groupby("replicate")["seed"].nunique().eq(1).all()
+    # ... and different replicates drive different roads, which changes the result
+    per_point = df.groupby("point")["max_pitch"].nunique()
+    assert per_point.eq(3).all()
+    flat = ti_vehsim.run_sweep(write(tmp_path / "flat.yaml", {
+        "name": "flat", "scenes": [THESIS], "factors": [{"path": "vehicle.mass.driver", "levels": [50.0, 90.0]}],
+        "metrics": ["event_time", "max_pitch"]}), tmp_path / "flat")
+    assert not np.isin(df["max_pitch"], flat["max_pitch"]).any()

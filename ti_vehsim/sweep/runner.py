@@ -217,8 +217,7 @@ def _check_resume(old: dict, sweep: Sweep, plan: Plan, arch: str | None, fp: str
     if old.get("sweep_hash") != sweep.hash:
         raise SweepError(f"{where}: {sweep.file} changed since this sweep started (its hash differs from the "
                          "manifest's); resuming would mix two sweeps: start it in a new --out folder")
-    changed = [f for f, h in (old.get("input_hashes") or {}).items()
-               if f != old.get("sweep_file") and sweep.input_hashes.get(f) not in (None, h)]
+    changed = [f for f, h in (old.get("input_hashes") or {}).items() if sweep.input_hashes.get(f) not in (None, h)]
     missing = [f for f in (old.get("input_hashes") or {}) if f not in sweep.input_hashes]
     if changed or missing:
         raise SweepError(f"{where}: {', '.join(changed + missing)} changed since this sweep started; "

@@ -427,7 +427,13 @@ def load_sweep_file(path: str | Path) -> Sweep:
     spec: SweepSpec = validate(SweepSpec, raw, file, lines)  # type: ignore[assignment]
 
     # scenes
-    scene_files, bases, hashes = [], [], {str(file): file_hash(file)}
+    scene_files, bases = [], []
+    sweep_hash = file_hash(file)
+    hashes: dict[str, str] = {}  # scene / vehicle / track files, keyed relative to the sweep file
+
+    def rel(p: Path) -> str:
+        return os.path.relpath(Path(p).resolve(), file.resolve().parent)
+
     for i, s in enumerate(spec.scenes):
         sp = _display(file.parent / s)
         if not sp.is_file():
@@ -438,13 +444,13 @@ def load_sweep_file(path: str | Path) -> Sweep:
             raise SweepError(f"{_where(file, lines, ('scenes', i))}: scenes[{i}]: scene '{s}' is not valid:\n{exc}") from None
         scene_files.append(sp)
         bases.append(base)
-        hashes[str(sp)] = file_hash(sp)
-        hashes[str(base.vehicle_file)] = file_hash(base.vehicle_file)
+        hashes[rel(sp)] = file_hash(sp)
+        hashes[rel(base.vehicle_file)] = file_hash(base.vehicle_file)
         sdata, _ = read_yaml(sp)
         if isinstance(sdata.get("track"), str):  # a track file changes the runs as much as the scene
             tp = _display(sp.parent / sdata["track"])
             if tp.is_file():
-                hashes[str(tp)] = file_hash(tp)
+                hashes[rel(tp)] = file_hash(tp)
     names = [b.scene.name for b in bases]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -551,7 +557,7 @@ def load_sweep_file(path: str | Path) -> Sweep:
     if rep.roughness_class is not None and not rep.random_road:
         raise _err(file, lines, ("replicates", "roughness_class"), "roughness_class goes with random_road: true")
 
-    sweep = Sweep(spec, file, raw, lines, hashes[str(file)], hashes, scene_files, bases, factors, derived,
+    sweep = Sweep(spec, file, raw, lines, sweep_hash, hashes, scene_files, bases, factors, derived,
                   constraints, metrics, aliases)
     from .design import check_design  # noqa: PLC0415 (cycle)
 
