@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import math
 import os
 from pathlib import Path
 
@@ -396,7 +394,7 @@ def test_shipped_sweeps_load_and_expand():
     files = sorted((ROOT / "sweeps").glob("*.yaml"))
     assert len(files) >= 4
     for f in files:
-        sw = load_sweep_file(f)
+        load_sweep_file(f)
         plan = expand_sweep(f, limit=50)
         assert plan.n_runs == min(50, plan.n_design_runs) and not plan.invalid, f
     mass = expand_sweep(ROOT / "sweeps" / "thesis_driver_mass.yaml").table

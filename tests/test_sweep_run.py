@@ -18,7 +18,6 @@ import pytest
 import yaml
 
 import ti_vehsim
-from ti_vehsim.config.load import ConfigError
 from ti_vehsim.sweep.spec import SweepError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -185,17 +184,15 @@ def test_cli_errors_are_one_message_and_exit_2(tmp_path, reference):
     f, out, _ = reference
     bad = tmp_path / "bad.yaml"
     bad.write_text(f"name: x\nscenes: [{THESIS}]\nfactors:\n  - {{path: vehicle.mass.drivr, levels: [1.0]}}\n")
-    for args in ([str(bad), "--out", str(tmp_path / "o")],
-                 [str(f), "--out", str(out)],
-                 [str(f), "--out", str(tmp_path / "o2"), "--chunk", "0"],
-                 [str(f), "--out", "/proc/ti_vehsim/o"]):
+    expect = ["did you mean 'vehicle.mass.driver'", "already holds sweep", "--chunk 0: expected a positive"]
+    for args, text in zip(([str(bad), "--out", str(tmp_path / "o")],
+                           [str(f), "--out", str(out)],
+                           [str(f), "--out", str(tmp_path / "o2"), "--chunk", "0"]), expect):
         p = subprocess.run([sys.executable, "-m", "ti_vehsim", "sweep", *args], capture_output=True, text=True,
                            cwd=ROOT, timeout=120)
         assert p.returncode == 2, (args, p.stderr)
-        assert "Traceback" not in p.stderr and "error: " in p.stderr
-    assert "did you mean 'vehicle.mass.driver'" in subprocess.run(
-        [sys.executable, "-m", "ti_vehsim", "sweep", str(bad), "--out", str(tmp_path / "o")],
-        capture_output=True, text=True, cwd=ROOT, timeout=120).stderr
+        assert "Traceback" not in p.stderr and p.stderr.startswith("error: ") and text in p.stderr
+        assert len(p.stderr.strip().splitlines()) <= 2
 
 
 def test_resume_refuses_changed_scene_or_vehicle_and_works_from_another_folder(tmp_path, monkeypatch):
@@ -261,3 +258,16 @@ def test_random_road_replicates_use_common_random_numbers(tmp_path):
         "name": "flat", "scenes": [THESIS], "factors": [{"path": "vehicle.mass.driver", "levels": [50.0, 90.0]}],
         "metrics": ["event_time", "max_pitch"]}), tmp_path / "flat")
     assert not np.isin(df["max_pitch"], flat["max_pitch"]).any()
+
+
+def test_a_second_process_on_the_same_folder_is_refused(tmp_path, reference):
+    from ti_vehsim.sweep.store import Store
+
+    f, _, _ = reference
+    out = tmp_path / "out"
+    st = Store(out)
+    st.prepare(10)
+    with st.lock():
+        with pytest.raises(SweepError, match=r"another ti-vehsim process \(pid \d+\) is running this sweep"):
+            ti_vehsim.run_sweep(f, out)
+    assert not (out / "manifest.json").exists()

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .spec import MAX_RUNS, Sweep, SweepError, _err
+from .spec import MAX_RUNS, Sweep, _err
 
 
 def _pow2(n: int) -> bool:

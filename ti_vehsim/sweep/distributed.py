@@ -1,7 +1,8 @@
 """Running the chunks of a sweep on a Dask distributed cluster.
 
 The client (this process) expands and validates the runs, ships each chunk's validated scenes to
-a worker (``client.scatter`` then ``client.submit(worker.run_chunk, ...)``), and writes each result
+a worker as the arguments of ``client.submit(worker.run_chunk, ...)`` (so a task whose worker dies
+is rerun elsewhere with its input), and writes each result
 as it arrives with the same chunk-atomic store as a local sweep. At most ``2 x workers + 1``
 chunks are in flight, so the client's memory stays bounded however long the sweep is. Each
 worker process initialises Taichi once (``ti_vehsim.sweep.worker``) and keeps its compiled
@@ -15,6 +16,8 @@ start a LocalCluster of N (default 2) single-threaded worker processes on 127.0.
 from __future__ import annotations
 
 import contextlib
+import uuid
+import warnings
 from typing import Callable, Iterable, Iterator
 
 from .spec import SweepError
@@ -70,11 +73,14 @@ def run_chunks(client, chunks: Iterable[tuple[int, list[int]]], prepare: Callabl
 
     def submit(cid, ids):
         prep = prepare(cid, ids)
-        loaded = prep[0]
-        data = client.scatter([loaded])[0] if loaded else []
-        fut = client.submit(worker.run_chunk, cid, data, list(metrics), arch, fp, pure=False,
-                            key=f"ti_vehsim-chunk-{cid}-{id(prep)}")
-        pending[fut.key] = (fut, cid, ids, prep, data)
+        # the chunk's scenes travel with the task (not scattered): if a worker dies, the scheduler
+        # can give the task to another worker without losing its input
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*Large object.*")
+            warnings.filterwarnings("ignore", message=".*large graph.*")
+            fut = client.submit(worker.run_chunk, cid, prep[0], list(metrics), arch, fp, pure=False,
+                                key=f"ti_vehsim-chunk-{cid}-{uuid.uuid4().hex[:8]}")
+        pending[fut.key] = (fut, cid, ids, prep, None)
         ac.add(fut)
 
     try:

@@ -84,7 +84,7 @@ def expand(sweep: Sweep, limit: int | None = None) -> Plan:
     invalid: dict[int, str] = {}
     rr = spec.replicates
     road_extra: list[dict] = []
-    for s, b in enumerate(sweep.bases):
+    for b in sweep.bases:
         extra: dict[str, Any] = {}
         if rr.random_road and (rr.roughness_class is not None or b.scene.road.profile != "iso8608"):
             extra = {"road.profile": "iso8608", "road.roughness_class": rr.roughness_class or "C"}

@@ -169,13 +169,11 @@ class _Runner:
             base = self.done + len(prep[2])
             cb = None
             if self.bar is not None:
-                bar = self.bar
-
-                def cb(done, total, _b=base):
-                    v = min(_b + done, self.done + len(ids))
-                    if v > bar.n:
-                        bar.n = v
-                        bar.refresh()
+                def cb(done, total, _b=base, _top=self.done + len(ids), _bar=self.bar):
+                    v = min(_b + done, _top)
+                    if v > _bar.n:
+                        _bar.n = v
+                        _bar.refresh()
             result = run_chunk(cid, prep[0], self.metrics, self.arch, self.fp, on_progress=cb)
             self.finish(cid, ids, prep, result)
 
@@ -187,27 +185,34 @@ class _Runner:
             distributed.run_chunks(client, chunks, self.prepare, self.finish, self.metrics, self.arch, self.fp)
 
 
-def _chunk_plan(sweep: Sweep, plan: Plan, done: set[int], requested: int, fp: str, budget: int,
-                log: Callable[[str], None], next_id: int) -> tuple[list[tuple[int, list[int]]], dict]:
-    chunks: list[tuple[int, list[int]]] = []
+def _chunk_sizes(sweep: Sweep, plan: Plan, requested: int, fp: str, budget: int,
+                 log: Callable[[str], None]) -> dict[str, dict]:
+    """Vehicles per launch for each scene: the request, cut where the memory estimate does not fit."""
     sizes: dict[str, dict] = {}
     for s, base in enumerate(sweep.bases):
-        ids = [int(i) for i in np.nonzero(plan.scene_index == s)[0] if int(i) not in done]
         n_scene = int(np.count_nonzero(plan.scene_index == s))
         want = max(1, min(requested, n_scene))
         try:
             size = fit_chunk(want, base, budget, fp)
         except DoesNotFit as exc:
             raise SweepError(str(exc)) from None
-        est = launch_bytes(size, base, fp)
         if size < want:
             log(f"memory: scene '{base.scene.name}': chunk cut from {want} to {size} vehicles "
                 f"({fmt_bytes(launch_bytes(want, base, fp))} estimated per launch, {fmt_bytes(budget)} available)")
-        sizes[base.scene.name] = {"chunk": size, "requested": want, "estimated_bytes": est}
+        sizes[base.scene.name] = {"chunk": size, "requested": want, "estimated_bytes": launch_bytes(size, base, fp)}
+    return sizes
+
+
+def _cut(sweep: Sweep, plan: Plan, done: set[int], sizes: dict[str, dict], next_id: int) -> list[tuple[int, list[int]]]:
+    """The runs in no stored chunk, scene by scene in run_id order, cut into chunks."""
+    chunks: list[tuple[int, list[int]]] = []
+    for s, base in enumerate(sweep.bases):
+        size = sizes[base.scene.name]["chunk"]
+        ids = [int(i) for i in np.nonzero(plan.scene_index == s)[0] if int(i) not in done]
         for k in range(0, len(ids), size):
             chunks.append((next_id, ids[k:k + size]))
             next_id += 1
-    return chunks, sizes
+    return chunks
 
 
 def _check_resume(old: dict, sweep: Sweep, plan: Plan, arch: str | None, fp: str | None, limit) -> None:
@@ -335,7 +340,27 @@ def run_sweep(path: str | Path, out: str | Path, *, resume: bool = False, schedu
         scheduler = spec.dask.scheduler
     requested = chunk or spec.chunk or (old or {}).get("chunk_request") or DEFAULT_CHUNK
 
-    # what is already done (resume)
+    budget = budget_bytes(memory_limit)
+    sizes = _chunk_sizes(sweep, plan, requested, fp, budget, log)  # refuses what cannot fit, before any file
+    n_cols = len(plan.table.columns) + len(sweep.metrics) + 2
+    store.prepare(need_bytes=int(plan.n_runs * (n_cols * 8 + 160) * 3) + (1 << 20))
+    with store.lock():
+        return _session(sweep, plan, store, out, resume, arch, fp, limit, scheduler, requested, sizes, quiet,
+                        log, on_chunk, t_session, t_expand)
+
+
+def _session(sweep, plan, store, out, resume, arch, fp, limit, scheduler, requested, sizes, quiet, log,
+             on_chunk, t_session, t_expand) -> pd.DataFrame:
+    """The part of a sweep that holds the folder's lock: what is done, run the rest, assemble."""
+    spec = sweep.spec
+    old = store.read_manifest()  # again, under the lock
+    if resume:
+        if old is None:
+            raise SweepError(f"--resume: {out} holds no sweep (no manifest.json); start it without --resume")
+        _check_resume(old, sweep, plan, arch, fp, limit)
+    elif old is not None:
+        raise SweepError(f"--out {out} already holds sweep '{old.get('name')}'; add --resume to finish it, "
+                         "or choose another folder")
     done_frames: dict[int, pd.DataFrame] = {}
     notes: list[str] = []
     if resume:
@@ -345,10 +370,7 @@ def run_sweep(path: str | Path, out: str | Path, *, resume: bool = False, schedu
     for df in done_frames.values():
         done_ids.update(int(i) for i in df["run_id"].tolist())
     next_id = max(done_frames) + 1 if done_frames else 0
-    budget = budget_bytes(memory_limit)
-    chunks, sizes = _chunk_plan(sweep, plan, done_ids, requested, fp, budget, log, next_id)
-    n_cols = len(plan.table.columns) + len(sweep.metrics) + 2
-    store.prepare(need_bytes=int(plan.n_runs * (n_cols * 8 + 160) * 3) + (1 << 20))
+    chunks = _cut(sweep, plan, done_ids, sizes, next_id)
 
     if resume:
         manifest = old

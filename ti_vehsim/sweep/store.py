@@ -16,6 +16,7 @@ the runs in no chunk are run again.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -113,6 +114,28 @@ class Store:
         if free < need_bytes:
             raise SweepError(f"--out {d}: only {free / 2**20:.1f} MiB free, the sweep needs about "
                              f"{need_bytes / 2**20:.1f} MiB for its results")
+
+    # --- one process at a time ---------------------------------------------------------------
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold ``DIR/.lock`` (flock) for the session: a second process on the same folder is refused.
+        The kernel drops the lock when the holder dies, even by SIGKILL."""
+        import fcntl
+
+        path = self.dir / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise SweepError(f"--out {self.dir}: another ti-vehsim process (pid {other}) is running this "
+                                 "sweep; wait for it or stop it first") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            yield
+        finally:
+            os.close(fd)
 
     # --- manifest ------------------------------------------------------------------------------
     def read_manifest(self) -> dict | None:
