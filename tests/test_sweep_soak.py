@@ -2,12 +2,15 @@
 
 Memory must stay flat across chunks (resident set size from /proc/self/status after each stored
 chunk: no growth beyond a small allowance once the batch is allocated) and every run must end with
-a status. About a minute on 2 cores.
+a status. About 70 s on 2 idle cores (two minutes when the machine is shared);
+``TI_VEHSIM_SOAK_RUNS`` runs fewer (e.g. 10000) where that is too long.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +20,7 @@ import ti_vehsim
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ROOT / "sweeps" / "fs_tolerances_mc.yaml"
+N_RUNS = int(os.environ.get("TI_VEHSIM_SOAK_RUNS", "20000"))
 STATUSES = {"ok", "diverged", "spun", "off_track", "timeout", "invalid"}
 
 
@@ -30,14 +34,14 @@ def rss_bytes() -> int:
 @pytest.mark.slow
 def test_soak_20000_vehicles_memory_flat(tmp_path):
     rss: list[int] = []
-    df = ti_vehsim.run_sweep(SWEEP, tmp_path / "out", chunk=1024, limit=20000,
+    df = ti_vehsim.run_sweep(SWEEP, tmp_path / "out", chunk=1024, limit=N_RUNS,
                              on_chunk=lambda info: rss.append(rss_bytes()))
-    assert len(df) == 20000 and list(df["run_id"]) == list(range(20000))
+    assert len(df) == N_RUNS and list(df["run_id"]) == list(range(N_RUNS))
     assert df["status"].notna().all() and set(df["status"]) <= STATUSES
     assert (df["status"] == "ok").mean() > 0.99
     ok = df[df["status"] == "ok"]
     assert ok["event_time"].between(3.0, 7.0).all()
-    assert len(rss) == 20  # 19 x 1024 + 544
+    assert len(rss) == math.ceil(N_RUNS / 1024)  # 20000: 19 x 1024 + 544
     # after the first chunks (batch allocated, caches warm) memory stays flat
     settled = np.array(rss[3:], dtype=float)
     growth = settled.max() - settled[0]
@@ -45,5 +49,5 @@ def test_soak_20000_vehicles_memory_flat(tmp_path):
     assert growth < 48 * 2**20, f"RSS grew {growth / 2**20:.1f} MiB over {len(settled)} chunks: {rss}"
     assert slope < 1.5 * 2**20, f"RSS grows {slope / 2**20:.2f} MiB per chunk: {rss}"
     m = json.loads((tmp_path / "out" / "manifest.json").read_text())
-    assert m["runs_done"] == 20000 and sum(m["status_counts"].values()) == 20000
+    assert m["runs_done"] == N_RUNS and sum(m["status_counts"].values()) == N_RUNS
     (tmp_path / "rss.json").write_text(json.dumps(rss))
