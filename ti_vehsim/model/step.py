@@ -199,7 +199,8 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     s.fx = fx_w
     s.fy = fy_w
     s.slip_ratio = sx
-    s.slip_angle = ti.atan2(-v_w, ti.max(ti.abs(u_w), c.V_LOW))
+    for w in ti.static(range(4)):  # scalar atan2: Taichi 1.7.4's vector atan2 is f32 even in f64 builds
+        s.slip_angle[w] = ti.atan2(-v_w[w], ti.max(ti.abs(u_w[w]), c.V_LOW))
     s.zr = zr
 
     # --- path tracking and the sector program -----------------------------------------------------
