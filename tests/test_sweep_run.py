@@ -1,7 +1,8 @@
 """Running sweeps in this process: rows and statuses, manifest contract, resume, refusals, memory cuts.
 
-Every sweep here runs the thesis 100 m scene with chunks of at most 64 vehicles, so the whole file
-uses one compiled batch size (the Taichi offline cache makes it a few seconds after the first run).
+Every sweep here runs the thesis 100 m scene in small chunks (at most 64 vehicles), all in the
+engine's smallest capacity bucket, so the whole file uses one compiled batch size (the Taichi
+offline cache makes it a few seconds after the first run).
 """
 
 from __future__ import annotations

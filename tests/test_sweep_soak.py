@@ -4,7 +4,7 @@ Memory must stay flat across chunks (resident set size from /proc/self/status af
 chunk: no growth beyond a small allowance once the batch is allocated) and every run must end with
 a status. The default run uses 10 000 vehicles (10 chunks): 20 000 took 130-160 s on the shared
 2-core development machine, over the 90 s a default-suite test may take. The full issue-7 soak is
-``TI_VEHSIM_SOAK_RUNS=20000 pytest tests/test_sweep_soak.py`` (passes; RSS flat within a few MiB).
+``TI_VEHSIM_SOAK_RUNS=20000 pytest tests/test_sweep_soak.py`` (passes: RSS 356 -> 368 MiB over 20 chunks, flat after the first half).
 """
 
 from __future__ import annotations

@@ -24,7 +24,9 @@ from ..engine.batch import METRIC_WIDTH, N_CHANNELS, PARAM_WIDTH, STATE_WIDTH, c
 
 HOST_OBJECT_BYTES = 48 * 1024
 BUDGET_FRACTION = 0.6
-BUCKETS = (16384, 4096, 1024, 64)
+# chunk sizes tried, largest first, when a launch must shrink (the engine pads every launch to its
+# capacity buckets, engine.batch.capacity_for, so the device part of the estimate uses those)
+BUCKETS = (16384, 4096, 1024, 256, 64)
 
 
 def real_bytes(fp: str) -> int:
@@ -107,14 +109,14 @@ class DoesNotFit(Exception):
 
 
 def fit_chunk(requested: int, loaded: LoadedScene, budget: int, fp: str = "f32") -> int:
-    """The largest chunk <= requested whose launch fits ``budget`` (preferring the capacity buckets,
-    so no extra kernel compiles); raises :class:`DoesNotFit` (with the sizes) if not even one run fits."""
+    """The largest chunk <= requested whose launch fits ``budget`` (preferring round sizes, BUCKETS,
+    then the largest that fits below 64); raises :class:`DoesNotFit` (with the sizes) if not even one run fits."""
     if launch_bytes(requested, loaded, fp) <= budget:
         return requested
     for b in BUCKETS:
         if b < requested and launch_bytes(b, loaded, fp) <= budget:
             return b
-    lo, hi = 0, min(requested, 63)  # below the smallest bucket the estimate grows linearly: bisect
+    lo, hi = 0, min(requested, 63)  # below the smallest size the estimate grows linearly: bisect
     while lo < hi:
         mid = (lo + hi + 1) // 2
         if launch_bytes(mid, loaded, fp) <= budget:

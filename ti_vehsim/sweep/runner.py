@@ -5,7 +5,7 @@ and :func:`run_sweep` in Python (returns the results table).
 
 * Runs of one scene go into chunks of ``--chunk`` (default ``chunk:`` in the YAML, else 4096)
   vehicles, one kernel batch each; a chunk whose estimated memory does not fit is cut to a
-  smaller capacity bucket (and a run whose trace alone would not fit is refused, with the size).
+  smaller size (and a run whose trace alone would not fit is refused, with the size it needs).
 * Every run is validated when its chunk is loaded; one that fails (a factor value out of range,
   a derived value or constraint that fails) becomes a row with status ``invalid`` and the
   message, and the rest of the chunk runs.
