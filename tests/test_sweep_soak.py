@@ -2,9 +2,8 @@
 
 Memory must stay flat across chunks (resident set size from /proc/self/status after each stored
 chunk: no growth beyond a small allowance once the batch is allocated) and every run must end with
-a status. The default run uses 10 000 vehicles (10 chunks): 20 000 took 130-160 s on the shared
-2-core development machine, over the 90 s a default-suite test may take. The full issue-7 soak is
-``TI_VEHSIM_SOAK_RUNS=20000 pytest tests/test_sweep_soak.py`` (passes: RSS 356 -> 368 MiB over 20 chunks, flat after the first half).
+a status. It runs the issue's 20 000 vehicles (20 chunks; RSS 356 -> 368 MiB, flat after the first
+half, 130-160 s on a shared 2-core machine); ``TI_VEHSIM_SOAK_RUNS=N`` runs another size.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ import ti_vehsim
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ROOT / "sweeps" / "fs_tolerances_mc.yaml"
-N_RUNS = int(os.environ.get("TI_VEHSIM_SOAK_RUNS", "10000"))
+N_RUNS = int(os.environ.get("TI_VEHSIM_SOAK_RUNS", "20000"))
 STATUSES = {"ok", "diverged", "spun", "off_track", "timeout", "invalid"}
 
 
