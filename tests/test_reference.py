@@ -6,10 +6,9 @@ the on-the-fly metrics. Tolerance: |taichi - numpy| <= RTOL * max(max|numpy| ove
 channel, RTOL = 1e-9 (in practice the two agree bit for bit: same equations in the same order, and
 glibc's libm on both sides).
 
-Known exception: Taichi 1.7.4 evaluates ``ti.atan2`` of *vector* operands in float32 even with
-``default_fp=ti.f64`` (scalar atan2 is float64), so the kernel's slip angles (ti_vehsim/model/step.py,
-``s.slip_angle = ti.atan2(-v_w, ...)``) carry only float32 precision. They are output only (they do not
-feed back into the dynamics); they are checked here at 1e-6 and strictly in an xfail test.
+Slip angles: Taichi 1.7.4 evaluates ``ti.atan2`` of *vector* operands in float32 even with
+``default_fp=ti.f64``; the kernel's slip angles were computed that way (float32 precision, ~1e-7) until
+model/step.py switched to a per-wheel scalar atan2. They are compared at full precision like the rest.
 """
 
 from __future__ import annotations
@@ -29,11 +28,9 @@ SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
 RTOL = 1e-9
 FLOOR = 1e-6  # channels that stay ~0 (y on a straight, roll of a symmetric car) are compared absolutely
-SLIP_ANGLE_RTOL = 1e-6  # float32 atan2 in the kernel, see the module docstring
-SLIP_ANGLE = tuple(c for c in TRACE_CHANNELS if c.startswith("slip_angle"))
 
 
-def _compare(scene, overrides, rtol=RTOL, skip=SLIP_ANGLE):
+def _compare(scene, overrides, rtol=RTOL):
     runs = simulate(scene, overrides, fp="f64", traces=True)
     ref = run_scene(scene, overrides, fp="f64")
     for lane, run in enumerate(runs):
@@ -46,20 +43,15 @@ def _compare(scene, overrides, rtol=RTOL, skip=SLIP_ANGLE):
         assert len(tr) == len(rt["t"]), (lane, len(tr), len(rt["t"]))
         worst = []
         for c in TRACE_CHANNELS:
-            if c in skip:
-                continue
             a, b = tr[c].to_numpy(dtype=float), rt[c]
             scale = max(float(np.abs(b).max()), FLOOR)
             err = float(np.abs(a - b).max()) / scale
             worst.append((err, c))
         worst.sort(reverse=True)
         assert worst[0][0] <= rtol, (lane, worst[:4])
-        for c in skip:  # float32 in the kernel: compared at float32 precision
-            a, b = tr[c].to_numpy(dtype=float), rt[c]
-            assert np.abs(a - b).max() <= SLIP_ANGLE_RTOL * max(float(np.abs(b).max()), FLOOR), (lane, c)
         # metrics reduced on the fly
         for k, v in run.metrics.items():
-            if k in ref.metrics and k not in skip and not (k == "max_slip_angle" and "slip_angle_fl" in skip):
+            if k in ref.metrics:
                 w = float(ref.metrics[k][lane])
                 if k in ("min_wheel_load", "min_speed") and w > 1e29:
                     w = float("nan")  # simulate() reports an unset minimum as NaN
@@ -78,16 +70,6 @@ def test_accel_75m_with_driver_variants():
         {}, {"vehicle.driver.traction_control.model": "linear"},
         {"vehicle.driver.traction_control.model": "off", "vehicle.mass.driver": 90.0}])
     assert all(r.status == "ok" for r in runs)
-
-
-@pytest.mark.xfail(strict=True, reason="Taichi 1.7.4 computes ti.atan2 of vectors in float32 under default_fp=f64: "
-                   "ti_vehsim/model/step.py `s.slip_angle = ti.atan2(-v_w, ...)` has float32 precision in f64 builds")
-def test_slip_angles_to_float64_precision(write_scene):
-    path = write_scene("step_short_sa", dt=0.001, road={"profile": "flat"},
-                       manoeuvre={"initial_speed": 15.0, "sectors": [
-                           {"steer": "fixed", "steer_deg": 2.0, "speed": 15.0, "exit": {"kind": "time", "value": 0.5}}]},
-                       limits={"max_time": 5.0})
-    _compare(path, {}, skip=())
 
 
 def test_step_steer_short(write_scene):

@@ -448,29 +448,41 @@ V_CAP = 120.0
 
 
 def engine_force_max(p, v):
-    best = np.zeros_like(v)
-    for k in range(p.ratios.shape[1]):
-        ratio = p.ratios[:, k:k + 1]
-        rpm = np.maximum(v / p.radius * ratio * RPM, p.clutch_rpm)
-        ok = (k < p.n_gears) & (rpm < p.rev_limit)
-        best = np.where(ok, np.maximum(best, table_torque(p, rpm) * ratio * p.eff / p.radius), best)
-    return best
+    """Best tractive force over the gears at speed v (N, m): all gears at once, then the best."""
+    ratio = p.ratios[:, None, :]  # (N, 1, gears)
+    rpm = np.maximum(v[:, :, None] / p.radius[:, :, None] * ratio * RPM, p.clutch_rpm[:, :, None])
+    n, m, g = rpm.shape
+    tq = table_torque(p, rpm.reshape(n, m * g)).reshape(n, m, g)
+    ok = (np.arange(g) < p.n_gears[:, :, None]) & (rpm < p.rev_limit[:, :, None])
+    force = np.where(ok, tq * ratio * p.eff[:, :, None] / p.radius[:, :, None], 0.0)
+    return np.maximum(np.max(force, axis=2), 0.0)  # max is exact in any order: the kernel's running max
+
+
+def _normal_load(p, v2):
+    m = p.m_dry + p.fuel0
+    normal = m * G + (p.k_df_f + p.k_df_r) * v2
+    return m, normal, normal / 4.0
+
+
+def lateral_limit(p, v, ay):
+    """The lateral force of ``envelope`` alone (the apex iteration needs nothing else; in the kernel
+    the unused drive and brake limits are dead code)."""
+    m, normal, fz = _normal_load(p, v * v)
+    track = 0.5 * ((p.yc[:, 0:1] - p.yc[:, 1:2]) + (p.yc[:, 2:3] - p.yc[:, 3:4]))
+    dfz = np.minimum(0.5 * m * np.abs(ay) * p.cg_h / track, fz)  # per axle, each side
+    return p.plan_margin * np.maximum(p.grip[:, 2:3] * normal + p.grip[:, 3:4] * (4.0 * fz * fz + 4.0 * dfz * dfz),
+                                      0.05 * normal)
 
 
 def envelope(p, v, ay):
     """Point-mass limits at speed v and lateral acceleration ay: lateral, drive and braking force."""
     v2 = v * v
-    m = p.m_dry + p.fuel0
-    normal = m * G + (p.k_df_f + p.k_df_r) * v2
-    fz = normal / 4.0
-    track = 0.5 * ((p.yc[:, 0:1] - p.yc[:, 1:2]) + (p.yc[:, 2:3] - p.yc[:, 3:4]))
-    dfz = np.minimum(0.5 * m * np.abs(ay) * p.cg_h / track, fz)  # per axle, each side
+    _m, normal, fz = _normal_load(p, v2)
     mux = np.maximum(p.grip[:, 0:1] + p.grip[:, 1:2] * fz, 0.05)
-    fy = p.plan_margin * np.maximum(p.grip[:, 2:3] * normal + p.grip[:, 3:4] * (4.0 * fz * fz + 4.0 * dfz * dfz),
-                                    0.05 * normal)
     fx = p.plan_margin * mux * normal
     traction = p.plan_margin * mux * (p.w_driven + p.k_df_driven * v2)
-    return fy, np.minimum(engine_force_max(p, v), traction), np.minimum(fx, sum4(p.tb) / p.radius)
+    return (lateral_limit(p, v, ay), np.minimum(engine_force_max(p, v), traction),
+            np.minimum(fx, sum4(p.tb) / p.radius))
 
 
 def friction_left(p, v, kappa, fy_max):
@@ -487,7 +499,7 @@ def plan_lanes(p, path):
     kap = np.abs(path.curvature)[None, :]
     plan = np.full((len(m), n), V_CAP, dtype=m.dtype)
     for _ in range(24):  # apex speeds by damped fixed-point iteration, all stations at once
-        fy, _d, _b = envelope(p, plan, plan * plan * kap)
+        fy = lateral_limit(p, plan, plan * plan * kap)
         plan = np.where(kap > 1e-5, 0.5 * plan + 0.5 * np.minimum(np.sqrt(fy / (m * kap)), V_CAP), plan)
     k_min = np.argmin(plan, axis=1)[:, None]  # the first of the slowest (the kernel's strict <)
     start = k_min if closed else np.zeros_like(k_min)
@@ -846,8 +858,14 @@ class NumpyBatch:
         s.fz = np.where(run, p.ft0, s.fz)
         s.n_trace = np.where(run, 0, s.n_trace).astype(np.int32)
         if (run & (p.has_path != 0)).any():  # each vehicle's speed plan (model/plan.py)
+            # vehicles with identical parameters have identical plans: plan each distinct one once
+            keys = np.concatenate([v.reshape(self.n, -1).astype(np.float64) for k, v in vars(p).items()
+                                   if k not in ("lane", "trace_slot")], axis=1)
+            _u, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+            distinct = SimpleNamespace(**{k: v[first] for k, v in vars(p).items()})
             with np.errstate(all="ignore"):
-                plan, t_plan = plan_lanes(p, self.scene.path)
+                plan, t_plan = plan_lanes(distinct, self.scene.path)
+            plan, t_plan = plan[inverse.ravel()], t_plan[inverse.ravel()]
             use = run & (p.has_path != 0)
             self.scene.plan[use[:, 0]] = plan[use[:, 0]]
             self.m.plan_lap_time = np.where(use, t_plan, self.m.plan_lap_time)

@@ -1,0 +1,276 @@
+"""``ti-vehsim bench``: throughput of the batch kernel against the NumPy twin of the same step.
+
+What is measured, in one run (scene ``scenes/fs_steady_circle.yaml``: the realistic FS car on a 30 m
+circle, every subsystem on - Magic Formula tyres, engine table and gearbox, aero, ride, path-following
+driver with traction control and anti-lock, on-the-fly metrics; no traces):
+
+* ``vehicle_steps_per_s`` for each batch size N: one launch of ``--steps`` steps of
+  ``engine.batch.Batch._k_run`` (time loop inside the kernel), best of two, host-side YAML work,
+  upload and compilation excluded;
+* ``sim_seconds_per_wall_s``: simulated vehicle-seconds per wall second (= vehicle-steps/s x dt), and
+  ``realtime_factor`` per vehicle (simulated seconds of one vehicle per wall second);
+* ``first_call_s``: the first upload + launch at a batch capacity in this process (JIT compile, or
+  loading it from Taichi's offline cache when that is warm), reported separately;
+* ``cold_compile_s``: a fresh process with an empty offline cache, to the end of the first launch;
+* ``startup_warm_s``: a fresh process with the warm cache, from spawn to the end of the first launch;
+* ``bytes_per_vehicle``: device memory of one lane (parameters, state, metrics, its speed-plan row and
+  split times); ``numpy_bytes_per_vehicle``: its arrays plus the peak of one step's temporaries,
+  per vehicle;
+* ``numpy_vehicle_steps_per_s`` / ``speedup_vs_numpy``: ``ti_vehsim.reference.numpy_model`` at the same
+  precision and N (enough steps for about ``NUMPY_SECONDS`` of wall time, at most ``--steps``);
+* ``python_single_vehicle_steps_per_s``: the NumPy model at N = 1 - what one vehicle costs in plain
+  Python calling NumPy (dominated by per-call overhead; there is no separate scalar loop).
+
+Set ``TI_VEHSIM_BENCH_COLD=0`` to skip the cold-compile subprocess (about 30 s per precision).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+SCENE = Path(__file__).resolve().parents[1] / "scenes" / "fs_steady_circle.yaml"
+NUMPY_SECONDS = 2.0
+_REAL_BYTES = {"f32": 4, "f64": 8}
+
+# A fresh interpreter, to the end of the first kernel launch (used for cold and warm start-up).
+_STARTUP_SCRIPT = r"""
+import sys, time, json
+t0 = time.perf_counter()
+from ti_vehsim.bench import _prepare, _launch_first
+t1 = time.perf_counter()
+info = _launch_first(sys.argv[1], sys.argv[2], int(sys.argv[3]))
+info["import_s"] = t1 - t0
+print("BENCH_STARTUP " + json.dumps(info), flush=True)
+"""
+
+
+def _prepare(n: int, scene: Path = SCENE):
+    """The scene's host-side arrays for n identical vehicles (done once, outside every timing)."""
+    from .config.load import load_scene
+    from .engine import params as P
+    from .engine.batch import PARAM_LAYOUT, PARAM_WIDTH, STATE_LAYOUT, STATE_WIDTH, pack_host
+    from .engine.types import PARAM_MEMBERS, STATE_MEMBERS
+
+    ls = load_scene(scene)
+    path = P.path_arrays(ls.scene)
+    row = P.vehicle_params(ls.vehicle)
+    row.update(P.scene_params(ls.scene))
+    prm = P.stack([row] * n, PARAM_MEMBERS)
+    st = P.stack([P.initial_state(ls.vehicle, ls.scene)] * n, STATE_MEMBERS)
+    return {
+        "loaded": ls, "path": path, "params": prm, "state": st, "sectors": P.sector_arrays(ls.scene, path),
+        "road": P.road_arrays(ls.scene), "packed": (pack_host(prm, PARAM_LAYOUT, PARAM_WIDTH, n),
+                                                    pack_host(st, STATE_LAYOUT, STATE_WIDTH, n)),
+        "dt": float(ls.scene.dt),
+    }
+
+
+def _upload(batch, h) -> None:
+    batch.upload(h["packed"][0], h["packed"][1], h["sectors"], h["road"], h["path"], 0, 0)
+
+
+def _launch_first(arch: str, fp: str, n: int) -> dict:
+    """ensure_init, allocate, upload and launch one step; seconds of each part."""
+    import taichi as ti
+
+    from .engine.batch import ensure_init, get_batch
+
+    h = _prepare(n)
+    t0 = time.perf_counter()
+    types = ensure_init(arch, fp)
+    t1 = time.perf_counter()
+    batch = get_batch(types, n, len(h["path"].x))
+    _upload(batch, h)
+    batch._k_run(1, batch._traces)
+    ti.sync()
+    t2 = time.perf_counter()
+    return {"init_s": t1 - t0, "first_launch_s": t2 - t1}
+
+
+def _startup(arch: str, fp: str, n: int, cache: str | None) -> dict:
+    """Run the start-up script in a fresh process (``cache``: an offline-cache folder, None = default)."""
+    env = dict(os.environ)
+    if cache is not None:
+        env["TI_VEHSIM_CACHE"] = cache
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-c", _STARTUP_SCRIPT, arch, fp, str(n)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    info: dict = {}
+    for line in proc.stdout:  # type: ignore[union-attr]
+        if line.startswith("BENCH_STARTUP "):
+            info = json.loads(line.split(" ", 1)[1])
+            info["wall_s"] = time.perf_counter() - t0
+            break
+    proc.wait()
+    if not info:
+        raise RuntimeError(f"start-up subprocess failed (exit code {proc.returncode})")
+    return info
+
+
+def device_bytes_per_vehicle(fp: str, n_path_cap: int = 0) -> int:
+    """Bytes of one lane on the device: parameters, state, metrics and (n_path_cap > 0) its speed-plan
+    row and split times."""
+    from .engine.batch import METRIC_LAYOUT, PARAM_LAYOUT, STATE_LAYOUT
+    from .engine.params import MAX_SPLITS
+
+    rb = _REAL_BYTES[fp]
+    total = 0
+    for lay in (PARAM_LAYOUT, STATE_LAYOUT, METRIC_LAYOUT):
+        total += sum(max(w, 1) * (4 if is_int else rb) for _, _, w, is_int in lay)
+    return total + (n_path_cap + MAX_SPLITS) * rb
+
+
+def bench_taichi(h: dict, n: int, steps: int, arch: str, fp: str) -> dict:
+    import taichi as ti
+
+    from .engine.batch import ensure_init, get_batch
+
+    types = ensure_init(arch, fp)
+    batch = get_batch(types, n, len(h["path"].x))
+    t0 = time.perf_counter()
+    _upload(batch, h)  # the first upload/reset at this capacity compiles those kernels too
+    batch._k_run(1, batch._traces)
+    ti.sync()
+    first = time.perf_counter() - t0
+    best = math.inf
+    for _ in range(2):
+        _upload(batch, h)
+        ti.sync()
+        t0 = time.perf_counter()
+        batch._k_run(steps, batch._traces)
+        ti.sync()
+        best = min(best, time.perf_counter() - t0)
+    running = int(batch._k_running())
+    vsps = n * steps / best
+    return {"capacity": batch.capacity, "first_call_s": first, "wall_s": best, "still_running": running,
+            "vehicle_steps_per_s": vsps, "sim_seconds_per_wall_s": vsps * h["dt"],
+            "realtime_factor": steps * h["dt"] / best,
+            "bytes_per_vehicle": device_bytes_per_vehicle(fp, batch.path.capacity),
+            "lane_bytes_per_vehicle": device_bytes_per_vehicle(fp)}
+
+
+def bench_numpy(h: dict, n: int, steps: int, fp: str, seconds: float = NUMPY_SECONDS) -> dict:
+    from .reference.numpy_model import NumpyBatch
+
+    b = NumpyBatch(h["params"], h["state"], h["sectors"], h["road"], h["path"], fp=fp)
+    resident = sum(v.nbytes for ns in (b.p, b.s, b.m) for v in vars(ns).values()) + b.scene.plan.nbytes
+    tracemalloc.start()
+    b.run(1)
+    temporaries = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    t0 = time.perf_counter()
+    b.run(2)
+    per_step = (time.perf_counter() - t0) / 2
+    k = int(min(max(seconds / max(per_step, 1e-9), 5), steps))
+    t0 = time.perf_counter()
+    done = b.run(k)
+    wall = time.perf_counter() - t0
+    return {"numpy_steps_timed": done, "numpy_wall_s": wall, "numpy_vehicle_steps_per_s": n * done / wall,
+            "numpy_bytes_per_vehicle": (resident + temporaries) / n}
+
+
+def run_bench(ns: list[int], *, arch: str = "cpu", fp: str = "f32", steps: int = 2000, numpy: bool = True,
+              cold: bool = True, startup: bool = True) -> dict:
+    out: dict = {"scene": SCENE.name, "arch": arch, "fp": fp, "steps": steps, "cpu_count": os.cpu_count(),
+                 "machine": platform.machine(), "processor": _cpu_name()}
+    if cold:
+        with tempfile.TemporaryDirectory(prefix="ti_vehsim_cold_") as tmp:
+            info = _startup(arch, fp, 1, tmp)
+        out["cold_compile_s"] = info["first_launch_s"]
+        out["cold_startup_wall_s"] = info["wall_s"]
+    per_n = []
+    for n in ns:
+        h = _prepare(n)
+        row = {"n": n}
+        row.update(bench_taichi(h, n, steps, arch, fp))
+        if numpy:
+            row.update(bench_numpy(h, n, steps, fp))
+            row["speedup_vs_numpy"] = row["vehicle_steps_per_s"] / row["numpy_vehicle_steps_per_s"]
+        per_n.append(row)
+    out["per_n"] = per_n
+    out["dt"] = h["dt"]
+    big = max(per_n, key=lambda r: r["n"])
+    out.update(n=big["n"], vehicle_steps_per_s=big["vehicle_steps_per_s"],
+               sim_seconds_per_wall_s=big["sim_seconds_per_wall_s"], compile_s=per_n[0]["first_call_s"],
+               speedup_vs_numpy=big.get("speedup_vs_numpy"))
+    if numpy:
+        one = bench_numpy(_prepare(1), 1, steps, fp, seconds=1.0)
+        out["python_single_vehicle_steps_per_s"] = one["numpy_vehicle_steps_per_s"]
+        out["python_single_vehicle_note"] = "the NumPy model at N = 1 (per-call overhead bound)"
+    if startup:
+        info = _startup(arch, fp, 1, None)  # the cache is warm now: this process just used it
+        out["startup_warm_s"] = info["wall_s"]
+        out["startup_warm_parts"] = {k: info[k] for k in ("import_s", "init_s", "first_launch_s")}
+    return out
+
+
+def _cpu_name() -> str:
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor()
+
+
+def _fmt_rate(v) -> str:
+    return "-" if v is None else f"{v / 1e6:.3f} M"
+
+
+def format_table(res: dict) -> str:
+    lines = [f"ti-vehsim bench: {res['scene']}, {res['arch']}, {res['fp']}, {res['steps']} steps per measurement, "
+             f"{res['cpu_count']} CPUs ({res['processor']})", "",
+             f"{'N':>7} {'veh-steps/s':>13} {'sim s/wall s':>13} {'first call s':>13} {'B/veh':>7} "
+             f"{'NumPy veh-st/s':>15} {'NumPy B/veh':>12} {'speedup':>8}"]
+    for r in res["per_n"]:
+        sp = r.get("speedup_vs_numpy")
+        lines.append(f"{r['n']:>7} {_fmt_rate(r['vehicle_steps_per_s']):>13} {r['sim_seconds_per_wall_s']:>13.0f} "
+                     f"{r['first_call_s']:>13.2f} {r['bytes_per_vehicle']:>7} "
+                     f"{_fmt_rate(r.get('numpy_vehicle_steps_per_s')):>15} "
+                     f"{r.get('numpy_bytes_per_vehicle', float('nan')):>12.0f} "
+                     f"{'-' if sp is None else f'{sp:.1f}x':>8}")
+    lines.append("")
+    if "python_single_vehicle_steps_per_s" in res:
+        lines.append(f"plain Python, one vehicle ({res['python_single_vehicle_note']}): "
+                     f"{res['python_single_vehicle_steps_per_s']:.0f} steps/s")
+    if "cold_compile_s" in res:
+        lines.append(f"cold JIT compile (empty offline cache, to the first launch): {res['cold_compile_s']:.1f} s")
+    if "startup_warm_s" in res:
+        parts = res["startup_warm_parts"]
+        lines.append(f"second start-up (fresh process, warm cache, to the first launch): {res['startup_warm_s']:.2f} s "
+                     f"(import {parts['import_s']:.2f}, init {parts['init_s']:.2f}, "
+                     f"first launch {parts['first_launch_s']:.2f})")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    ns = [int(x) for x in str(args.n).split(",") if x.strip()]
+    if not ns or min(ns) < 1:
+        print("error: --n needs positive batch sizes, e.g. 1,64,1024", file=sys.stderr)
+        return 2
+    cold = getattr(args, "cold", os.environ.get("TI_VEHSIM_BENCH_COLD", "1") != "0")
+    kw = dict(arch=args.arch, fp=args.fp, steps=int(args.steps), numpy=getattr(args, "numpy", True), cold=cold,
+              startup=getattr(args, "startup", True))
+    if args.json:
+        from .cli import stdout_to_stderr
+
+        with stdout_to_stderr():
+            res = run_bench(ns, **kw)
+        print(json.dumps(res, allow_nan=False))
+    else:
+        res = run_bench(ns, **kw)
+        print(format_table(res))
+    return 0
