@@ -222,28 +222,29 @@ class Batch:
         if n > self.capacity:
             raise ValueError(f"{n} vehicles do not fit a batch of {self.capacity}")
         self.n_active = n
+        npreal = np.float32 if self.types.real == ti.f32 else np.float64  # from_numpy warns on f64 -> f32
         sec = np.zeros((N_SECTORS, len(sectors)))
         for j, name in enumerate(sectors):
             sec[: len(sectors[name]), j] = sectors[name]
         for j, name in enumerate(sectors):
             col = sec[:, j]
-            getattr(self.sectors, name).from_numpy(col.astype(np.int32) if name in _INT_SECTOR else col)
+            getattr(self.sectors, name).from_numpy(col.astype(np.int32 if name in _INT_SECTOR else npreal))
         r = self.road
         r.at[None], r.frequency[None], r.wavelength[None] = road["at"], road["frequency"], road["wavelength"]
         r.ramp[None] = road["ramp"]
-        r.band_amp.from_numpy(road["band_amp"])
-        r.band_n.from_numpy(road["band_n"])
+        r.band_amp.from_numpy(road["band_amp"].astype(npreal))
+        r.band_n.from_numpy(road["band_n"].astype(npreal))
         r.side_mask[None] = road["side_mask"].tolist()
         pf = self.path
         k = len(path.x)
         if k > pf.capacity:
             raise ValueError(f"path has {k} stations, batch was allocated for {pf.capacity}")
         for name in ("x", "y", "curvature", "w"):
-            arr = np.zeros(pf.capacity)
+            arr = np.zeros(pf.capacity, dtype=npreal)
             arr[:k] = getattr(path, name)
             getattr(pf, name).from_numpy(arr)
         pf.n[None], pf.ds[None], pf.length[None], pf.closed[None] = k, path.ds, path.length, int(path.closed)
-        bounds = np.zeros(MAX_SPLITS)
+        bounds = np.zeros(MAX_SPLITS, dtype=npreal)
         bounds[: len(path.bounds)] = path.bounds
         pf.bounds.from_numpy(bounds)
         pf.n_bounds[None] = len(path.bounds)
