@@ -342,7 +342,7 @@ def parse_value(text: str) -> Any:
 # --------------------------------------------------------------------------------------------
 # Vehicles and scenes
 # --------------------------------------------------------------------------------------------
-def _display(p: Path) -> Path:
+def display_path(p: Path) -> Path:
     """A path as short as it can be shown: relative to the working directory when inside it."""
     p = Path(os.path.normpath(p))
     try:
@@ -366,7 +366,7 @@ def _resolve_track(data: dict, path: Path, lines: Mapping[tuple, int]) -> dict:
     if raw is None or isinstance(raw, TrackSpec):
         return data
     if isinstance(raw, str):
-        tfile = _display(path.parent / raw)
+        tfile = display_path(path.parent / raw)
         if not tfile.is_file():
             raise ConfigError(f"{path}:{lines.get(('track',))}: track: file '{raw}' not found (looked for {tfile})")
         tdata, tlines = read_yaml(tfile)
@@ -400,7 +400,7 @@ def load_scene(path: str | Path, overrides: Mapping[str, Any] | None = None) -> 
             data = set_path(data, SceneSpec, parts, value, key)
     data = _resolve_track(data, path, lines)
     scene: SceneSpec = validate(SceneSpec, data, path, lines)  # type: ignore[assignment]
-    vfile = _display(path.parent / scene.vehicle)
+    vfile = display_path(path.parent / scene.vehicle)
     if not vfile.is_file():
         line = lines.get(("vehicle",))
         raise ConfigError(f"{path}:{line}: vehicle: file '{scene.vehicle}' not found (looked for {vfile})")

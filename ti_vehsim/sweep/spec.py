@@ -25,7 +25,16 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ..config.load import ConfigError, LoadedScene, load_scene, parse_path, read_yaml, set_path, validate
+from ..config.load import (
+    ConfigError,
+    LoadedScene,
+    display_path,
+    load_scene,
+    parse_path,
+    read_yaml,
+    set_path,
+    validate,
+)
 from ..config.schema import ALL_METRICS, SceneSpec, VehicleSpec
 from .expr import Expr, ExprError
 
@@ -314,14 +323,6 @@ class Sweep:
         return self._nominal_cache[key]
 
 
-def _display(p: Path) -> Path:
-    p = Path(os.path.normpath(p))
-    try:
-        return p.resolve().relative_to(Path.cwd())
-    except ValueError:
-        return p
-
-
 def file_hash(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
@@ -422,7 +423,7 @@ def _range_levels(lo: float, hi: float, step: float) -> list[float]:
 def load_sweep_file(path: str | Path) -> Sweep:
     """Read, validate and resolve a sweep YAML; every problem is a :class:`ConfigError` naming the
     file, the line and the key."""
-    file = _display(Path(path))
+    file = display_path(Path(path))
     raw, lines = read_yaml(file)
     spec: SweepSpec = validate(SweepSpec, raw, file, lines)  # type: ignore[assignment]
 
@@ -435,7 +436,7 @@ def load_sweep_file(path: str | Path) -> Sweep:
         return os.path.relpath(Path(p).resolve(), file.resolve().parent)
 
     for i, s in enumerate(spec.scenes):
-        sp = _display(file.parent / s)
+        sp = display_path(file.parent / s)
         if not sp.is_file():
             raise _err(file, lines, ("scenes", i), f"scene file '{s}' not found (looked for {sp})")
         try:
@@ -448,7 +449,7 @@ def load_sweep_file(path: str | Path) -> Sweep:
         hashes[rel(base.vehicle_file)] = file_hash(base.vehicle_file)
         sdata, _ = read_yaml(sp)
         if isinstance(sdata.get("track"), str):  # a track file changes the runs as much as the scene
-            tp = _display(sp.parent / sdata["track"])
+            tp = display_path(sp.parent / sdata["track"])
             if tp.is_file():
                 hashes[rel(tp)] = file_hash(tp)
     names = [b.scene.name for b in bases]
