@@ -38,7 +38,6 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
 
 SCENE = Path(__file__).resolve().parents[1] / "scenes" / "fs_steady_circle.yaml"
 NUMPY_SECONDS = 2.0
@@ -93,7 +92,7 @@ def _launch_first(arch: str, fp: str, n: int) -> dict:
     t1 = time.perf_counter()
     batch = get_batch(types, n, len(h["path"].x))
     _upload(batch, h)
-    batch._k_run(1, batch._traces)
+    batch._k_run(1, batch.n_active, batch._traces)
     ti.sync()
     t2 = time.perf_counter()
     return {"init_s": t1 - t0, "first_launch_s": t2 - t1}
@@ -143,7 +142,7 @@ def bench_taichi(h: dict, n: int, steps: int, arch: str, fp: str) -> dict:
     batch = get_batch(types, n, len(h["path"].x))
     t0 = time.perf_counter()
     _upload(batch, h)  # the first upload/reset at this capacity compiles those kernels too
-    batch._k_run(1, batch._traces)
+    batch._k_run(1, batch.n_active, batch._traces)
     ti.sync()
     first = time.perf_counter() - t0
     best = math.inf
@@ -151,7 +150,7 @@ def bench_taichi(h: dict, n: int, steps: int, arch: str, fp: str) -> dict:
         _upload(batch, h)
         ti.sync()
         t0 = time.perf_counter()
-        batch._k_run(steps, batch._traces)
+        batch._k_run(steps, batch.n_active, batch._traces)
         ti.sync()
         best = min(best, time.perf_counter() - t0)
     running = int(batch._k_running())

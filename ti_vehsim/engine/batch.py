@@ -180,8 +180,8 @@ class Batch:
                 self.state[i] = s
 
     @ti.kernel
-    def _k_run(self, n_steps: ti.i32, traces: ti.types.ndarray()):
-        for i in range(self.capacity):
+    def _k_run(self, n_steps: ti.i32, n_lanes: ti.i32, traces: ti.types.ndarray()):
+        for i in range(n_lanes):  # the active lanes only: parked ones would hog a thread's share
             s = self.state[i]
             m = self.metrics[i]
             for _ in range(n_steps):
@@ -258,7 +258,7 @@ class Batch:
         done = 0
         while done < max_steps:
             k = min(chunk_steps, max_steps - done)
-            self._k_run(k, self._traces)
+            self._k_run(k, self.n_active, self._traces)
             done += k
             running = self._k_running()
             if on_chunk is not None:

@@ -61,7 +61,7 @@ def path_track(path: ti.template(), idx, x, y):
     """Nearest path station near the previous one (unwrapped index), signed lateral offset (left +)."""
     best = idx
     best_d = 1e30
-    for j in range(-4, 24):
+    for j in range(-2, 9):  # a step moves a car far less than 8 stations; narrow = fast, no jumps
         pt = path_point(path, idx + j)
         d = (pt[0] - x) ** 2 + (pt[1] - y) ** 2
         if d < best_d:

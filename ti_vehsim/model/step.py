@@ -52,9 +52,10 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     fz, contact = tyre_load(p, s.zu, s.vzu, zr, zr_dot)
 
     # --- wheel kinematics: contact-patch velocity in each wheel's frame -------------------------
-    steer_w = ti.Vector([s.steer, s.steer, 0.0, 0.0])
-    cs_w = ti.cos(steer_w)
-    sn_w = ti.sin(steer_w)
+    c_st = ti.cos(s.steer)  # only the front wheels steer: two trig calls, not eight
+    s_st = ti.sin(s.steer)
+    cs_w = ti.Vector([c_st, c_st, 1.0, 1.0])
+    sn_w = ti.Vector([s_st, s_st, 0.0, 0.0])
     u_b = s.vx - s.yaw_rate * p.yc
     v_b = s.vy + s.yaw_rate * p.xc
     u_w = u_b * cs_w + v_b * sn_w
@@ -141,8 +142,10 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     # bearing act as Coulomb friction: they can stop a wheel, never drive it backwards.
     omega = s.omega
     if p.hold_still == 0:
-        steer_n = ti.Vector([steer, steer, 0.0, 0.0])
-        u_new = (s.vx - s.yaw_rate * p.yc) * ti.cos(steer_n) + (s.vy + s.yaw_rate * p.xc) * ti.sin(steer_n)
+        c_n = ti.cos(steer)
+        s_n = ti.sin(steer)
+        u_new = ((s.vx - s.yaw_rate * p.yc) * ti.Vector([c_n, c_n, 1.0, 1.0])
+                 + (s.vy + s.yaw_rate * p.xc) * ti.Vector([s_n, s_n, 0.0, 0.0]))
         for w in ti.static(range(4)):
             d = ti.max(ti.max(ti.abs(omega[w] * p.radius), ti.abs(u_w[w])), c.V_LOW)
             eps = dt * p.radius * p.radius * kx[w] / (d * inertia[w])  # dt |d(dsl/dt)/d(sl)|, secant

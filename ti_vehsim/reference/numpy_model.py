@@ -61,7 +61,6 @@ from ..model.driver import (
     LIMIT_OFF,
     STEER_FIXED,
     STEER_LINE,
-    STEER_PATH,
 )
 from ..model.road import N_BANDS
 from ..model.tyre import THESIS_PEAK_LOAD
@@ -357,11 +356,11 @@ def path_point(path, k):
     return path.x[i], path.y[i]
 
 
-_SEARCH = np.arange(-4, 24)
+_SEARCH = np.arange(-2, 9)
 
 
 def path_track(path, idx, x, y):
-    """Nearest station in idx-4 .. idx+23 (the first of equals, as the kernel's strict <), lateral offset."""
+    """Nearest station in idx-2 .. idx+8 (the first of equals, as the kernel's strict <), lateral offset."""
     cand = idx + _SEARCH
     px, py = path_point(path, cand)
     d = (px - x) ** 2 + (py - y) ** 2
