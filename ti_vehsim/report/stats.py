@@ -745,18 +745,23 @@ def compare_factor_levels(df: pd.DataFrame, factor: str, metrics: Sequence[str],
             for metric in metrics:
                 if g[metric].isna().all():
                     continue
-                pr = _pairs(gb, gv, key, metric)
-                if pr is not None:
-                    res = compare_samples(pr[0], pr[1], True, confidence, n_resamples, seed)
-                else:
-                    res = compare_samples(_values(gb, metric)[metric], _values(gv, metric)[metric],
-                                          False, confidence, n_resamples, seed)
+                res = _paired_or_welch(gb, gv, key, metric, confidence, n_resamples, seed)
                 rows.append(_finish(res, kind="factor", factor=factor,
                                     baseline=f"{factor}={fmt_num(baseline)}",
                                     variant=f"{factor}={fmt_num(lvl)}", scene=scene, metric=metric,
                                     alpha=alpha, confidence=confidence,
                                     lower_is_better=lower_is_better, units=units))
     return pd.DataFrame(rows).reindex(columns=_CMP_COLS)
+
+
+def _paired_or_welch(gb: pd.DataFrame, gv: pd.DataFrame, key, metric: str, confidence: float,
+                     n_resamples: int, seed: int) -> dict:
+    """Paired comparison when the runs match one to one (common random numbers), else Welch."""
+    pr = _pairs(gb, gv, key, metric)
+    if pr is not None:
+        return compare_samples(pr[0], pr[1], True, confidence, n_resamples, seed)
+    return compare_samples(_values(gb, metric)[metric], _values(gv, metric)[metric],
+                           False, confidence, n_resamples, seed)
 
 
 def compare_sweeps(baseline_df: pd.DataFrame, variant_df: pd.DataFrame, metrics: Sequence[str],
@@ -775,12 +780,7 @@ def compare_sweeps(baseline_df: pd.DataFrame, variant_df: pd.DataFrame, metrics:
         for metric in metrics:
             if metric not in gv.columns or gb[metric].isna().all():
                 continue
-            pr = _pairs(gb, gv, key, metric)
-            if pr is not None:
-                res = compare_samples(pr[0], pr[1], True, confidence, n_resamples, seed)
-            else:
-                res = compare_samples(_values(gb, metric)[metric], _values(gv, metric)[metric],
-                                      False, confidence, n_resamples, seed)
+            res = _paired_or_welch(gb, gv, key, metric, confidence, n_resamples, seed)
             rows.append(_finish(res, kind="sweep", factor="", baseline=baseline_label,
                                 variant=variant_label, scene=scene, metric=metric, alpha=alpha,
                                 confidence=confidence, lower_is_better=lower_is_better, units=units))
