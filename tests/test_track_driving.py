@@ -126,3 +126,14 @@ def test_the_drivers_plan_stays_inside_the_envelope(shipped):
     demand = c.m_total * plan_v ** 2 * np.abs(g.curvature)
     assert np.all(demand <= fy_max * ls.scene.manoeuvre.plan_margin * (1 + 1e-6))
     assert plan_v[0] == 0.0 and plan_v.max() > 20.0
+
+
+def test_scenes_on_different_tracks_share_no_batch(shipped):
+    """Skidpad and autocross have the same sector program; run together they must still each drive
+    their own track (the batch's path is shared by its vehicles)."""
+    from ti_vehsim.simulate import run_loaded
+
+    both = run_loaded([load_scene(SCENES / "fs_skidpad.yaml"), load_scene(SCENES / "fs_autocross.yaml")])
+    for run, name in zip(both, ("fs_skidpad", "fs_autocross")):
+        assert run.status == "ok"
+        assert run.metrics["event_time"] == shipped[name].metrics["event_time"]

@@ -63,10 +63,12 @@ def vehicle_geometry(loaded: LoadedScene) -> dict[str, Any]:
 
 
 def _shared_key(loaded: LoadedScene) -> tuple:
-    """What must be equal for two runs to share a batch (the scene's program, not per vehicle)."""
+    """What must be equal for two runs to share a batch: everything the batch's shared fields hold
+    (sector program, road, path/track), not what is per vehicle."""
     sc = loaded.scene
     road = sc.road.model_dump(exclude={"seed", "height"})
-    return (repr(sc.manoeuvre.model_dump(exclude={"initial_speed"})), repr(road))
+    track = sc.track.model_dump_json() if sc.track is not None else None
+    return (repr(sc.manoeuvre.model_dump(exclude={"initial_speed"})), repr(road), track)
 
 
 def run_loaded(loaded: Sequence[LoadedScene], overrides: Sequence[Mapping[str, Any]] | None = None, *,
