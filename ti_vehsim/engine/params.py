@@ -13,13 +13,11 @@ from typing import Sequence
 import numpy as np
 
 from ..config.schema import MagicFormulaTyreSpec, SceneSpec, VehicleSpec
-from ..model.common import G
+from ..model.common import DEG, RPM, G
 from ..model.powertrain import MAX_GEARS, MAX_TABLE
 from ..model.road import N_BANDS
 from .types import I32, PARAM_MEMBERS, STATE_MEMBERS, VEC4
 
-DEG = math.pi / 180.0
-RPM_TO_RAD = 2.0 * math.pi / 60.0
 LIMIT_MODELS = {"exponential": 0, "linear": 1, "off": 2}
 STEER_MODES = {"line": 0, "fixed": 1, "path": 2}
 EXIT_KINDS = {"distance": 0, "x_above": 1, "y_above": 2, "y_below": 3, "speed_below": 4, "time": 5, "path": 6,
@@ -245,7 +243,7 @@ def initial_state(v: VehicleSpec, scene: SceneSpec) -> dict[str, object]:
     gear = 1
     for k, ratio in enumerate(pt.gear_ratios):
         gear = k + 1
-        if omega * ratio * pt.final_drive / RPM_TO_RAD < pt.upshift_rpm:
+        if omega * ratio * pt.final_drive * RPM < pt.upshift_rpm:
             break
     out: dict[str, object] = {}
     for name, kind in STATE_MEMBERS.items():
