@@ -5,7 +5,7 @@ circle, every subsystem on - Magic Formula tyres, engine table and gearbox, aero
 driver with traction control and anti-lock, on-the-fly metrics; no traces):
 
 * ``vehicle_steps_per_s`` for each batch size N: one launch of ``--steps`` steps of
-  ``engine.batch.Batch._k_run`` (time loop inside the kernel), best of two, host-side YAML work,
+  ``engine.batch.Batch.launch`` (time loop inside the kernel), best of two, host-side YAML work,
   upload and compilation excluded;
 * ``sim_seconds_per_wall_s``: simulated vehicle-seconds per wall second (= vehicle-steps/s x dt), and
   ``realtime_factor`` per vehicle (simulated seconds of one vehicle per wall second);
@@ -92,7 +92,7 @@ def _launch_first(arch: str, fp: str, n: int) -> dict:
     t1 = time.perf_counter()
     batch = get_batch(types, n, len(h["path"].x))
     _upload(batch, h)
-    batch._k_run(1, batch.n_active, batch._traces)
+    batch.launch(1)
     ti.sync()
     t2 = time.perf_counter()
     return {"init_s": t1 - t0, "first_launch_s": t2 - t1}
@@ -142,7 +142,7 @@ def bench_taichi(h: dict, n: int, steps: int, arch: str, fp: str) -> dict:
     batch = get_batch(types, n, len(h["path"].x))
     t0 = time.perf_counter()
     _upload(batch, h)  # the first upload/reset at this capacity compiles those kernels too
-    batch._k_run(1, batch.n_active, batch._traces)
+    batch.launch(1)
     ti.sync()
     first = time.perf_counter() - t0
     best = math.inf
@@ -150,7 +150,7 @@ def bench_taichi(h: dict, n: int, steps: int, arch: str, fp: str) -> dict:
         _upload(batch, h)
         ti.sync()
         t0 = time.perf_counter()
-        batch._k_run(steps, batch.n_active, batch._traces)
+        batch.launch(steps)
         ti.sync()
         best = min(best, time.perf_counter() - t0)
     running = int(batch._k_running())

@@ -123,7 +123,7 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
         cb = lambda done, running: on_progress(n - running, n)  # noqa: E731
     batch.run(max_steps, chunk_steps, cb)
     metrics, state, traces, splits = batch.download()
-    plans = batch.path.plan.to_numpy() if (traced and first.scene.track is not None) else None
+    plans = batch.plans() if (traced and first.scene.track is not None) else None
     out = []
     for lane, ls in enumerate(loaded):
         code = int(state["status"][lane])

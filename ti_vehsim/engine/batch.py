@@ -19,7 +19,8 @@ import sys
 import numpy as np
 import taichi as ti
 
-from ..model.common import OK, RUNNING
+from ..model.common import OK, RUNNING, atan
+from ..model.driver import drift_angle
 from ..model.plan import plan_lane
 from ..model.road import N_BANDS, road_heights
 from ..model.step import check_status, step_lane, update_metrics
@@ -30,6 +31,7 @@ from .types import (
     STATE_MEMBERS,
     TRACE_CHANNELS,
     DeviceTypes,
+    finish_metrics,
     layout,
     make_types,
 )
@@ -47,6 +49,7 @@ STATUS_MESSAGES = {
     7: "timeout: limits.max_time reached before the scene ended",
 }
 N_SECTORS = 32
+SPREAD_LANES = 1024  # batches smaller than this are spread over the range so both threads get lanes
 PARAM_LAYOUT, PARAM_WIDTH = layout(PARAM_MEMBERS)
 STATE_LAYOUT, STATE_WIDTH = layout(STATE_MEMBERS)
 METRIC_LAYOUT, METRIC_WIDTH = layout({k: "real" for k in METRIC_MEMBERS})
@@ -122,7 +125,7 @@ def _trace_frame(s):
         s.fy[0], s.fy[1], s.fy[2], s.fy[3], s.omega[0], s.omega[1], s.omega[2], s.omega[3],
         s.spin[0], s.spin[1], s.spin[2], s.spin[3], s.zu[0], s.zu[1], s.zu[2], s.zu[3],
         s.vzu[0], s.vzu[1], s.vzu[2], s.vzu[3], s.zr[0], s.zr[1], s.zr[2], s.zr[3],
-        s.slip_angle[0], s.slip_angle[1], s.slip_angle[2], s.slip_angle[3],
+        atan(s.slip_tan[0]), atan(s.slip_tan[1]), atan(s.slip_tan[2]), atan(s.slip_tan[3]),
         s.slip_ratio[0], s.slip_ratio[1], s.slip_ratio[2], s.slip_ratio[3],
     ])
 
@@ -141,18 +144,20 @@ class Batch:
         self.path = _PathFields(types.real, n_path, capacity)
         self.road = _RoadFields(types.real)
         self.n_active = 0
+        self.stride = 1
         self._no_traces = np.zeros((1, 1, N_CHANNELS), dtype=np.float64)
         self._traces = self._no_traces
 
     # --- kernels ---------------------------------------------------------------------------------
     @ti.kernel
-    def _k_upload(self, P: ti.types.ndarray(), S: ti.types.ndarray(), n: ti.i32):
-        for i in range(self.capacity):
-            if i < n:
+    def _k_upload(self, P: ti.types.ndarray(), S: ti.types.ndarray(), n: ti.i32, stride: ti.i32):
+        for i in range(self.capacity):  # vehicle r goes to lane r * stride
+            r = i // stride
+            if i % stride == 0 and r < n:
                 for name, off, width, is_int in ti.static(PARAM_LAYOUT):
-                    _unpack(ti.static(getattr(self.params, name)), P, i, off, width, is_int)
+                    _unpack(ti.static(getattr(self.params, name)), P, i, r, off, width, is_int)
                 for name, off, width, is_int in ti.static(STATE_LAYOUT):
-                    _unpack(ti.static(getattr(self.state, name)), S, i, off, width, is_int)
+                    _unpack(ti.static(getattr(self.state, name)), S, i, r, off, width, is_int)
                 for name, off, width, is_int in ti.static(METRIC_LAYOUT):
                     ti.static(getattr(self.metrics, name))[i] = 0.0
                 self.metrics.min_wheel_load[i] = 1e30
@@ -171,6 +176,7 @@ class Batch:
                                          p.road_profile, p.road_time)
                 s.zr = s.zr_prev
                 s.fz = p.ft0
+                s.drift = drift_angle(s.vx, s.vy, ti.sqrt(s.vx * s.vx + s.vy * s.vy))
                 s.n_trace = 0
                 if p.has_path != 0:
                     self.metrics.plan_lap_time[i] = plan_lane(self.params[i], self.path, i)
@@ -181,7 +187,7 @@ class Batch:
 
     @ti.kernel
     def _k_run(self, n_steps: ti.i32, n_lanes: ti.i32, traces: ti.types.ndarray()):
-        for i in range(n_lanes):  # the active lanes only: parked ones would hog a thread's share
+        for i in range(n_lanes):  # up to the last active lane: the parked ones beyond would hog a thread
             s = self.state[i]
             m = self.metrics[i]
             for _ in range(n_steps):
@@ -208,12 +214,13 @@ class Batch:
         return n
 
     @ti.kernel
-    def _k_download(self, S: ti.types.ndarray(), M: ti.types.ndarray(), n: ti.i32):
-        for i in range(n):
+    def _k_download(self, S: ti.types.ndarray(), M: ti.types.ndarray(), n: ti.i32, stride: ti.i32):
+        for r in range(n):
+            i = r * stride
             for name, off, width, is_int in ti.static(STATE_LAYOUT):
-                _pack(ti.static(getattr(self.state, name)), S, i, off, width)
+                _pack(ti.static(getattr(self.state, name)), S, i, r, off, width)
             for name, off, width, is_int in ti.static(METRIC_LAYOUT):
-                _pack(ti.static(getattr(self.metrics, name)), M, i, off, width)
+                _pack(ti.static(getattr(self.metrics, name)), M, i, r, off, width)
 
     # --- host side -----------------------------------------------------------------------------
     def upload(self, params: np.ndarray, state: np.ndarray, sectors: dict, road: dict, path: PathArrays,
@@ -222,6 +229,9 @@ class Batch:
         if n > self.capacity:
             raise ValueError(f"{n} vehicles do not fit a batch of {self.capacity}")
         self.n_active = n
+        # Taichi's CPU range-for hands out iterations in blocks of hundreds: a small batch packed into
+        # the first lanes would run on one thread. Spread it over SPREAD_LANES lanes instead.
+        self.stride = 1 if n <= 1 or n >= SPREAD_LANES else -(-SPREAD_LANES // n)
         npreal = np.float32 if self.types.real == ti.f32 else np.float64  # from_numpy warns on f64 -> f32
         sec = np.zeros((N_SECTORS, len(sectors)))
         for j, name in enumerate(sectors):
@@ -250,15 +260,19 @@ class Batch:
         pf.n_bounds[None] = len(path.bounds)
         self._traces = (np.zeros((n_slots, n_trace, N_CHANNELS)) if n_slots > 0 else self._no_traces)
         self._k_upload(np.ascontiguousarray(params, dtype=np.float64),
-                       np.ascontiguousarray(state, dtype=np.float64), n)
+                       np.ascontiguousarray(state, dtype=np.float64), n, self.stride)
         self._k_reset(self._traces)
+
+    def launch(self, n_steps: int) -> None:
+        """One launch of the rollout kernel: ``n_steps`` steps of every vehicle."""
+        self._k_run(n_steps, (self.n_active - 1) * self.stride + 1, self._traces)
 
     def run(self, max_steps: int, chunk_steps: int = 4000, on_chunk=None) -> None:
         """Launch chunks until every vehicle has stopped or ``max_steps`` steps were taken."""
         done = 0
         while done < max_steps:
             k = min(chunk_steps, max_steps - done)
-            self._k_run(k, self.n_active, self._traces)
+            self.launch(k)
             done += k
             running = self._k_running()
             if on_chunk is not None:
@@ -266,35 +280,46 @@ class Batch:
             if running == 0:
                 break
 
+    def lanes(self) -> np.ndarray:
+        """The lane of each vehicle, in upload order."""
+        return np.arange(self.n_active) * self.stride
+
+    def plans(self) -> np.ndarray:
+        """Each vehicle's speed plan along the path, (n vehicles, path capacity)."""
+        return self.path.plan.to_numpy()[self.lanes()]
+
     def download(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
         n = self.n_active
         S = np.zeros((max(n, 1), STATE_WIDTH))
         M = np.zeros((max(n, 1), METRIC_WIDTH))
-        self._k_download(S, M, n)
-        splits = self.path.splits.to_numpy()[:n]
-        return unpack_host(M[:n], METRIC_LAYOUT), unpack_host(S[:n], STATE_LAYOUT), self._traces, splits
+        self._k_download(S, M, n, self.stride)
+        splits = self.path.splits.to_numpy()[self.lanes()]
+        return (finish_metrics(unpack_host(M[:n], METRIC_LAYOUT)), unpack_host(S[:n], STATE_LAYOUT), self._traces,
+                splits)
 
 
 _INT_SECTOR = {"steer_mode", "counter", "plan", "exit_kind"}
 
 
 @ti.func
-def _unpack(f: ti.template(), A: ti.template(), i, off: ti.template(), width: ti.template(),
+def _unpack(f: ti.template(), A: ti.template(), i, r, off: ti.template(), width: ti.template(),
             is_int: ti.template()):
+    """Row r of the host matrix A into lane i of field f."""
     if ti.static(width == 0):
-        f[i] = ti.cast(A[i, off], f.dtype)
+        f[i] = ti.cast(A[r, off], f.dtype)
     else:
         for c in ti.static(range(width)):
-            f[i][c] = ti.cast(A[i, off + c], f.dtype)
+            f[i][c] = ti.cast(A[r, off + c], f.dtype)
 
 
 @ti.func
-def _pack(f: ti.template(), A: ti.template(), i, off: ti.template(), width: ti.template()):
+def _pack(f: ti.template(), A: ti.template(), i, r, off: ti.template(), width: ti.template()):
+    """Lane i of field f into row r of the host matrix A."""
     if ti.static(width == 0):
-        A[i, off] = ti.cast(f[i], ti.f64)
+        A[r, off] = ti.cast(f[i], ti.f64)
     else:
         for c in ti.static(range(width)):
-            A[i, off + c] = ti.cast(f[i][c], ti.f64)
+            A[r, off + c] = ti.cast(f[i][c], ti.f64)
 
 
 @ti.func

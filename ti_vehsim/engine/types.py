@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import taichi as ti
 
 from ..model.powertrain import MAX_GEARS, MAX_TABLE
@@ -51,12 +52,12 @@ STATE_MEMBERS: dict[str, object] = {
     "x": REAL, "y": REAL, "yaw": REAL, "vx": REAL, "vy": REAL, "yaw_rate": REAL,
     "z": REAL, "vz": REAL, "roll": REAL, "roll_rate": REAL, "pitch": REAL, "pitch_rate": REAL,
     "zu": VEC4, "vzu": VEC4, "omega": VEC4, "spin": VEC4, "zr_prev": VEC4, "zr": VEC4,
-    "steer": REAL, "drift_rate": REAL, "gear": I32, "shift_timer": REAL,
+    "steer": REAL, "drift": REAL, "drift_rate": REAL, "gear": I32, "shift_timer": REAL,
     "sector": I32, "t_sector": REAL, "path_idx": I32, "path_s": REAL, "laps": I32, "lateral_error": REAL,
     "next_split": I32,
     "distance": REAL, "t": REAL, "fuel": REAL, "status": I32, "status_time": REAL, "lift_timer": VEC4,
     "n_trace": I32, "step": I32, "throttle": REAL, "brake": REAL, "rpm": REAL, "ax": REAL, "ay": REAL,
-    "fz": VEC4, "fx": VEC4, "fy": VEC4, "slip_ratio": VEC4, "slip_angle": VEC4,
+    "fz": VEC4, "fx": VEC4, "fy": VEC4, "slip_ratio": VEC4, "slip_tan": VEC4,
 }
 
 METRIC_MEMBERS: tuple[str, ...] = (
@@ -71,6 +72,15 @@ SECTOR_MEMBERS: dict[str, object] = {
     "counter": I32, "throttle": REAL, "brake": REAL, "speed": REAL, "ramp": REAL, "plan": I32,
     "exit_kind": I32, "exit_value": REAL,
 }
+
+
+
+def finish_metrics(m: dict) -> dict:
+    """Host-side finish of the downloaded metrics: the device keeps the largest |tan(slip angle)|
+    (atan is monotonic, so one atan at the end replaces four per step)."""
+    m["max_slip_angle"] = np.arctan(m["max_slip_angle"])
+    return m
+
 
 # Trace channels, in order (docs/CONTRACTS.md). Per-wheel channels take the suffixes below.
 WHEELS = ("fl", "fr", "rl", "rr")

@@ -1,5 +1,7 @@
 """Constants and small helpers shared by the device physics (``ti.func`` only, no kernels)."""
 
+import math
+
 import taichi as ti
 
 G = 9.80665
@@ -23,9 +25,86 @@ def wrap_angle(a):
     return a - 2.0 * PI * ti.floor((a + PI) / (2.0 * PI))
 
 
+# --- branch-free trigonometry ------------------------------------------------------------------
+# libm's atanf/sinf/atan2f are scalar calls that took ~40 % of a step (perf). These polynomials are
+# a few multiply-adds with selects instead of branches; ``reference/numpy_model.py`` evaluates the same
+# coefficients in the same order, so the float64 twin still agrees bit for bit. Accuracy (tested in
+# tests/test_physics.py against numpy): atan 1 ulp in f64 (Cephes atan), 2e-7 relative in f32 (Cephes
+# atanf); sin/cos 4e-16 absolute on |x| <= pi in f64 (Taylor to x^25), 1e-10 in f32 (to x^15). Larger
+# arguments are reduced by k*pi, exact to the argument's own rounding.
+ATAN_T3P8 = 2.41421356237309504880  # tan(3 pi / 8)
+ATAN_MID_F64 = 0.66
+ATAN_MID_F32 = 0.41421356237309504880  # tan(pi / 8)
+ATAN_MOREBITS = 6.123233995736765886130e-17  # pi/2 - fl(pi/2)
+ATAN_P64 = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1,
+            -1.228866684490136173410e2, -6.485021904942025371773e1)
+ATAN_Q64 = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+            4.853903996359136964868e2, 1.945506571482613964425e2)
+ATAN_P32 = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)
+N_SIN_F64 = 12  # Taylor terms after the first: sin to x^25, cos to x^24
+N_SIN_F32 = 7
+SIN_C = tuple((-1.0) ** j / math.factorial(2 * j + 1) for j in range(N_SIN_F64 + 1))
+COS_C = tuple((-1.0) ** j / math.factorial(2 * j) for j in range(N_SIN_F64 + 1))
+
+
+def is_f64() -> bool:
+    """Compile-time: is this Taichi build float64 (``ti.init(default_fp=ti.f64)``)?"""
+    return ti.lang.impl.current_cfg().default_fp == ti.f64
+
+
 @ti.func
 def atan(x):
-    return ti.atan2(x, 1.0)
+    """Arctangent: reduce |x| to |t| <= tan(pi/8) (f32) or 0.66 (f64), then Cephes' polynomial."""
+    a = ti.abs(x)
+    big = a > ATAN_T3P8
+    y = 0.0
+    if ti.static(is_f64()):
+        mid = a > ATAN_MID_F64
+        t = ti.select(big, -1.0, ti.select(mid, a - 1.0, a)) / ti.select(big, a, ti.select(mid, a + 1.0, 1.0))
+        z = t * t
+        pz = z * ATAN_P64[0]
+        for k in ti.static(range(1, 4)):
+            pz = (pz + ATAN_P64[k]) * z
+        pz = pz + ATAN_P64[4]
+        qz = z + ATAN_Q64[0]
+        for k in ti.static(range(1, 5)):
+            qz = qz * z + ATAN_Q64[k]
+        more = ti.select(big, ATAN_MOREBITS, ti.select(mid, 0.5 * ATAN_MOREBITS, 0.0))
+        y = ti.select(big, 0.5 * PI, ti.select(mid, 0.25 * PI, 0.0)) + ((t * (z * pz / qz) + t) + more)
+    else:
+        mid = a > ATAN_MID_F32
+        t = ti.select(big, -1.0, ti.select(mid, a - 1.0, a)) / ti.select(big, a, ti.select(mid, a + 1.0, 1.0))
+        z = t * t
+        pz = z * ATAN_P32[0]
+        for k in ti.static(range(1, 4)):
+            pz = (pz + ATAN_P32[k]) * z
+        y = ti.select(big, 0.5 * PI, ti.select(mid, 0.25 * PI, 0.0)) + (pz * t + t)
+    return ti.select(x < 0.0, -y, y)
+
+
+@ti.func
+def atan2(y, x):
+    """Quadrant-correct arctangent of y/x in (-pi, pi]; atan2(0, 0) = 0 as in libm."""
+    r = atan(y / ti.select(x == 0.0, 1.0, x))
+    r = ti.select(x == 0.0, ti.select(y > 0.0, 0.5 * PI, ti.select(y < 0.0, -0.5 * PI, 0.0)), r)
+    return ti.select(x < 0.0, r + ti.select(y >= 0.0, PI, -PI), r)
+
+
+@ti.func
+def sincos(x):
+    """(sin x, cos x): x = k pi + r with |r| <= pi/2, Taylor polynomials in r, sign (-1)^k."""
+    k = ti.floor(x / PI + 0.5)
+    r = x - k * PI
+    sign = 1.0 - 2.0 * (k - 2.0 * ti.floor(0.5 * k))
+    z = r * r
+    n = ti.static(N_SIN_F64 if is_f64() else N_SIN_F32)
+    ps = SIN_C[n] * 1.0
+    pc = COS_C[n] * 1.0
+    for j in ti.static(range(n - 1, -1, -1)):
+        ps = ps * z + SIN_C[j]
+        pc = pc * z + COS_C[j]
+    return sign * (r * ps), sign * pc
+
 
 # Per-vehicle status codes (ti_vehsim.engine.batch.STATUS names them)
 RUNNING = 0

@@ -11,7 +11,7 @@ limit, exponentially or linearly, as in the thesis's appendix 1.6.
 
 import taichi as ti
 
-from .common import atan, clamp, wrap_angle
+from .common import atan, atan2, clamp, wrap_angle
 
 STEER_LINE = 0
 STEER_FIXED = 1
@@ -47,9 +47,10 @@ def path_point(path: ti.template(), k):
     """Path station k (wrapped for a closed path, clamped for an open one)."""
     n = path.n[None]
     i = k
-    if path.closed[None] != 0:
-        i = k % n
-        if i < 0:
+    if path.closed[None] != 0:  # wrap by adding/subtracting n: an integer % costs an idiv (perf)
+        while i >= n:
+            i -= n
+        while i < 0:
             i += n
     else:
         i = ti.min(ti.max(k, 0), n - 1)
@@ -80,14 +81,14 @@ def path_track(path: ti.template(), idx, x, y):
 
 
 @ti.func
-def pure_pursuit(path: ti.template(), idx, x, y, yaw, speed, wheelbase, preview_time, min_preview):
+def pure_pursuit(path: ti.template(), idx, x, y, c_yaw, s_yaw, speed, wheelbase, preview_time, min_preview):
     """Road-wheel angle that puts the car's arc through the path point one look-ahead ahead."""
     lookahead = ti.max(min_preview, preview_time * speed)
     steps = ti.cast(lookahead / path.ds[None], ti.i32) + 1
     target = path_point(path, idx + steps)
     dx = target[0] - x
     dy = target[1] - y
-    yb = -ti.sin(yaw) * dx + ti.cos(yaw) * dy
+    yb = -s_yaw * dx + c_yaw * dy
     l2 = ti.max(dx * dx + dy * dy, 1e-6)
     return atan(2.0 * wheelbase * yb / l2)
 
@@ -97,13 +98,15 @@ def drift_angle(vx, vy, speed):
     """Yaw minus course (= minus the body slip angle); zero below 1 m/s where it is undefined."""
     d = 0.0
     if speed > 1.0:
-        d = -ti.atan2(vy, vx)
+        d = -atan2(vy, vx)
     return d
 
 
 @ti.func
-def sector_targets(sec: ti.template(), p: ti.template(), s: ti.template(), path: ti.template(), drift, drift_rate, speed, t_in_sector, plan_speed):
-    """Raw steer/throttle/brake targets for the current sector, before rate and slip limits."""
+def sector_targets(sec: ti.template(), p: ti.template(), s: ti.template(), path: ti.template(), drift, drift_rate,
+                   speed, t_in_sector, plan_speed, c_yaw, s_yaw):
+    """Raw steer/throttle/brake targets for the current sector, before rate and slip limits
+    (c_yaw, s_yaw: cos and sin of the heading)."""
     steer = 0.0
     counter = 0.0
     if sec.counter != 0:
@@ -111,7 +114,7 @@ def sector_targets(sec: ti.template(), p: ti.template(), s: ti.template(), path:
     if sec.steer_mode == STEER_LINE:  # pure pursuit of the point one look-ahead down the line
         lookahead = ti.max(p.min_preview, p.preview_time * speed)
         dy = sec.y_target - s.y
-        yb = -ti.sin(s.yaw) * lookahead + ti.cos(s.yaw) * dy
+        yb = -s_yaw * lookahead + c_yaw * dy
         steer = atan(2.0 * p.wheelbase * yb / (lookahead * lookahead + dy * dy)) - p.csag * drift_rate
     elif sec.steer_mode == STEER_FIXED:
         steer = sec.steer + counter
@@ -120,7 +123,7 @@ def sector_targets(sec: ti.template(), p: ti.template(), s: ti.template(), path:
             if sgn * wrap_angle(s.yaw) > sec.yaw_limit:
                 steer = (sgn * sec.yaw_limit - wrap_angle(s.yaw)) - drift
     else:
-        steer = pure_pursuit(path, s.path_idx, s.x, s.y, s.yaw, speed, p.wheelbase, p.preview_time,
+        steer = pure_pursuit(path, s.path_idx, s.x, s.y, c_yaw, s_yaw, speed, p.wheelbase, p.preview_time,
                              p.min_preview) - p.csag * drift_rate
     throttle = sec.throttle
     brake = sec.brake

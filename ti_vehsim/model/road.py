@@ -2,7 +2,7 @@
 
 import taichi as ti
 
-from .common import IS_LEFT, PI
+from .common import IS_LEFT, PI, sincos
 
 N_BANDS = 32  # ISO 8608 harmonics, log-spaced over 0.011..2.83 cycles/m
 
@@ -32,12 +32,14 @@ def profile_height(x, seed, height, road: ti.template(), side, profile, time_inp
             w = 1.0 / road.wavelength[None]
             if time_input != 0:
                 w = road.frequency[None]
-            z = height * ti.sin(2.0 * PI * w * (x - road.at[None]))
+            sn, _ = sincos(2.0 * PI * w * (x - road.at[None]))
+            z = height * sn
     elif profile == 3:  # ISO 8608
         if x > 0.0:
             for k in range(N_BANDS):
                 phase = 2.0 * PI * hash_unit(seed, side, k)
-                z += road.band_amp[k] * ti.cos(2.0 * PI * road.band_n[k] * x + phase)
+                _, cs = sincos(2.0 * PI * road.band_n[k] * x + phase)
+                z += road.band_amp[k] * cs
             ramp = ti.min(x / 2.0, 1.0)  # blend in over the first 2 m from the static (flat) start
             z *= ramp * ramp * (3.0 - 2.0 * ramp)
     return z

@@ -11,7 +11,7 @@ motion; brakes as Coulomb friction that never drives a wheel backwards) -> ride 
 import taichi as ti
 
 from . import common as c
-from .common import G, RPM, atan, clamp
+from .common import G, RPM, atan, clamp, sincos
 from .driver import (
     drift_angle,
     path_track,
@@ -34,7 +34,8 @@ def plan_speed_at(path: ti.template(), lane, idx, speed, preview_time, min_previ
     n = path.n[None]
     k = idx + steps
     if path.closed[None] != 0:
-        k = k % n
+        while k >= n:
+            k -= n
     else:
         k = ti.min(k, n - 1)
     return path.plan[lane, k]
@@ -52,8 +53,8 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     fz, contact = tyre_load(p, s.zu, s.vzu, zr, zr_dot)
 
     # --- wheel kinematics: contact-patch velocity in each wheel's frame -------------------------
-    c_st = ti.cos(s.steer)  # only the front wheels steer: two trig calls, not eight
-    s_st = ti.sin(s.steer)
+    s_st, c_st = sincos(s.steer)  # only the front wheels steer
+    s_yaw, c_yaw = sincos(s.yaw)
     cs_w = ti.Vector([c_st, c_st, 1.0, 1.0])
     sn_w = ti.Vector([s_st, s_st, 0.0, 0.0])
     u_b = s.vx - s.yaw_rate * p.yc
@@ -61,19 +62,16 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     u_w = u_b * cs_w + v_b * sn_w
     v_w = -u_b * sn_w + v_b * cs_w
     sx, sy = slips(u_w, v_w, s.omega, p.radius)
-    fx_w, fy_w, kx = tyre_forces(sx, sy, fz, p)
+    fx_w, fy_w, kx, slip_eq_deg = tyre_forces(sx, sy, fz, p)
     if p.hold_still != 0:
         fx_w *= 0.0
         fy_w *= 0.0
-    slip_eq_deg = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    for w in ti.static(range(4)):
-        slip_eq_deg[w] = atan(ti.sqrt(sx[w] * sx[w] + sy[w] * sy[w])) / c.DEG
 
     # --- driver ---------------------------------------------------------------------------------
     sec = sectors[s.sector]
     t_in = s.t - s.t_sector
     exit_prev = sector_exit_value(sec.exit_kind, s, speed, t_in)
-    drift = drift_angle(s.vx, s.vy, speed)
+    drift = s.drift  # of this state: set at the end of the previous step (or by the reset)
     # drift rate = yaw rate - course rate (course rate = normal acceleration / speed), through the
     # driver's first-order reaction lag (a finite difference of the drift angle, as the thesis
     # takes it, amplifies step-to-step noise into a steering limit cycle)
@@ -86,7 +84,8 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     v_plan = 0.0
     if p.has_path != 0:
         v_plan = plan_speed_at(path, lane, s.path_idx, speed, p.preview_time, p.min_preview)
-    steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan)
+    steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan,
+                                                  c_yaw, s_yaw)
     steer = rate_limit(s.steer, steer_t, p.max_steer, p.steer_rate, dt)
     tc_slip = (slip_eq_deg * p.driven).max()
     abs_slip = ti.max(ti.max(slip_eq_deg[0], slip_eq_deg[1]), ti.max(slip_eq_deg[2], slip_eq_deg[3]))
@@ -127,10 +126,8 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
         s.vx += dt * (ax + s.yaw_rate * s.vy)
         s.vy += dt * (ay - s.yaw_rate * s.vx)
         s.yaw_rate += dt * mz / p.iz
-        cy = ti.cos(s.yaw)
-        sy_ = ti.sin(s.yaw)
-        s.x += dt * (s.vx * cy - s.vy * sy_)
-        s.y += dt * (s.vx * sy_ + s.vy * cy)
+        s.x += dt * (s.vx * c_yaw - s.vy * s_yaw)
+        s.y += dt * (s.vx * s_yaw + s.vy * c_yaw)
         s.yaw += dt * s.yaw_rate
         s.distance += dt * ti.sqrt(s.vx * s.vx + s.vy * s.vy)
 
@@ -142,8 +139,7 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     # bearing act as Coulomb friction: they can stop a wheel, never drive it backwards.
     omega = s.omega
     if p.hold_still == 0:
-        c_n = ti.cos(steer)
-        s_n = ti.sin(steer)
+        s_n, c_n = sincos(steer)
         u_new = ((s.vx - s.yaw_rate * p.yc) * ti.Vector([c_n, c_n, 1.0, 1.0])
                  + (s.vy + s.yaw_rate * p.xc) * ti.Vector([s_n, s_n, 0.0, 0.0]))
         for w in ti.static(range(4)):
@@ -202,9 +198,10 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
     s.fx = fx_w
     s.fy = fy_w
     s.slip_ratio = sx
-    for w in ti.static(range(4)):  # scalar atan2: Taichi 1.7.4's vector atan2 is f32 even in f64 builds
-        s.slip_angle[w] = ti.atan2(-v_w[w], ti.max(ti.abs(u_w[w]), c.V_LOW))
+    s.slip_tan = -v_w / ti.max(ti.abs(u_w), c.V_LOW)  # tan(slip angle): its atan only where recorded
     s.zr = zr
+    new_speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
+    s.drift = drift_angle(s.vx, s.vy, new_speed)
 
     # --- path tracking and the sector program -----------------------------------------------------
     if p.has_path != 0:
@@ -227,7 +224,6 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
                 frac = clamp((b - path_s_prev) / ti.max(s.path_s - path_s_prev, 1e-9), 0.0, 1.0)
                 path.splits[lane, s.next_split] = s.t - dt + frac * dt
                 s.next_split += 1
-    new_speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
     exit_now = sector_exit_value(sec.exit_kind, s, new_speed, s.t - s.t_sector)
     if exit_now > sec.exit_value:
         frac = clamp((sec.exit_value - exit_prev) / ti.max(exit_now - exit_prev, 1e-12), 0.0, 1.0)
@@ -265,7 +261,7 @@ def check_status(p: ti.template(), s: ti.template(), contact, path: ti.template(
         st = c.RUNAWAY
     elif s.lift_timer.max() > p.lift_time:
         st = c.LIFT_OFF
-    elif speed > 3.0 and ti.abs(drift_angle(s.vx, s.vy, speed)) > p.spin_limit:
+    elif speed > 3.0 and ti.abs(s.drift) > p.spin_limit:
         st = c.SPUN
     elif st == c.RUNNING and s.t >= p.max_time:
         st = c.TIMEOUT
@@ -289,9 +285,9 @@ def update_metrics(p: ti.template(), s: ti.template(), m: ti.template(), path: t
     m.max_wheel_load = ti.max(m.max_wheel_load, s.fz.max())
     m.max_roll = ti.max(m.max_roll, ti.abs(s.roll))
     m.max_pitch = ti.max(m.max_pitch, ti.abs(s.pitch))
-    m.max_slip_angle = ti.max(m.max_slip_angle, ti.abs(s.slip_angle).max())
+    m.max_slip_angle = ti.max(m.max_slip_angle, ti.abs(s.slip_tan).max())  # |tan|: atan taken on download
     m.max_slip_ratio = ti.max(m.max_slip_ratio, ti.abs(s.slip_ratio).max())
-    m.max_drift = ti.max(m.max_drift, ti.abs(drift_angle(s.vx, s.vy, speed)))
+    m.max_drift = ti.max(m.max_drift, ti.abs(s.drift))
     m.final_speed = speed
     if s.distance > 10.0:
         m.min_speed = ti.min(m.min_speed, speed)

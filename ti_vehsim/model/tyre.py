@@ -10,7 +10,7 @@ combined slip sigma = |(sigma_x, sigma_y)| and points along the slip vector.
 
 import taichi as ti
 
-from .common import DEG, V_LOW, atan
+from .common import DEG, V_LOW, atan, sincos
 
 THESIS_PEAK_LOAD = 2.9405 / (2.0 * 0.0003)  # N, where the thesis's quadratic peak-force fit tops out
 
@@ -42,38 +42,44 @@ def thesis_peak(fz, tcc):
 @ti.func
 def magic(x, b, c, d, e):
     bx = b * x
-    return d * ti.sin(c * atan(bx - e * (bx - atan(bx))))
+    sn, _ = sincos(c * atan(bx - e * (bx - atan(bx))))
+    return d * sn
 
 
 @ti.func
 def pure_forces(sigma, fz, p: ti.template()):
-    """Pure-slip force magnitudes (longitudinal, lateral) at combined slip sigma >= 0 for one wheel."""
+    """Pure-slip force magnitudes (longitudinal, lateral) at combined slip sigma >= 0 for one wheel,
+    and the equivalent slip angle atan(sigma) [rad] (both models need it; so does the slip limiter)."""
     fx0 = 0.0
     fy0 = 0.0
+    alpha = atan(sigma)
     if p.tyre_model == 0:
-        f = thesis_peak(fz, p.tcc) * thesis_shape(atan(sigma) / DEG, p.slide)
+        f = thesis_peak(fz, p.tcc) * thesis_shape(alpha / DEG, p.slide)
         fx0 = f
         fy0 = f
     else:
         dfz = (fz - p.fz0) / p.fz0
         scale = ti.max(1.0 + p.pload * dfz, 0.1) * fz * p.tcc
         fx0 = magic(sigma, p.b_x, p.c_x, p.mux * scale, p.e_x)
-        fy0 = magic(atan(sigma), p.b_y, p.c_y, p.muy * scale, p.e_y)
-    return fx0, fy0
+        fy0 = magic(alpha, p.b_y, p.c_y, p.muy * scale, p.e_y)
+    return fx0, fy0, alpha
 
 
 @ti.func
 def tyre_forces(sx, sy, fz, p: ti.template()):
-    """Wheel-frame forces (vec4 fx, vec4 fy) and the longitudinal secant stiffness dFx/dsigma_x (vec4)."""
+    """Wheel-frame forces (vec4 fx, vec4 fy), the longitudinal secant stiffness dFx/dsigma_x (vec4) and
+    the equivalent slip angle atan(|sigma|) in degrees (vec4), which the slip limiters watch."""
     fx = ti.Vector([0.0, 0.0, 0.0, 0.0])
     fy = ti.Vector([0.0, 0.0, 0.0, 0.0])
     kx = ti.Vector([0.0, 0.0, 0.0, 0.0])
+    slip_deg = ti.Vector([0.0, 0.0, 0.0, 0.0])
     for w in ti.static(range(4)):
         # Below sigma = 1e-4 the curves are linear to within 1e-8: use their secant there, so the
         # force direction stays defined at zero slip and one evaluation serves force and stiffness.
         se = ti.max(ti.sqrt(sx[w] * sx[w] + sy[w] * sy[w]), 1e-4)
-        fx0, fy0 = pure_forces(se, fz[w], p)
+        fx0, fy0, alpha = pure_forces(se, fz[w], p)
         fx[w] = fx0 * sx[w] / se
         fy[w] = fy0 * sy[w] / se
         kx[w] = fx0 / se
-    return fx, fy, kx
+        slip_deg[w] = alpha / DEG
+    return fx, fy, kx, slip_deg

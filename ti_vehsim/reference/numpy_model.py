@@ -34,8 +34,28 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..engine import params as P
-from ..engine.types import I32, METRIC_MEMBERS, PARAM_MEMBERS, SECTOR_MEMBERS, STATE_MEMBERS, TRACE_CHANNELS, VEC4
+from ..engine.types import (
+    I32,
+    METRIC_MEMBERS,
+    PARAM_MEMBERS,
+    SECTOR_MEMBERS,
+    STATE_MEMBERS,
+    TRACE_CHANNELS,
+    VEC4,
+    finish_metrics,
+)
 from ..model.common import (
+    ATAN_MID_F32,
+    ATAN_MID_F64,
+    ATAN_MOREBITS,
+    ATAN_P32,
+    ATAN_P64,
+    ATAN_Q64,
+    ATAN_T3P8,
+    COS_C,
+    N_SIN_F32,
+    N_SIN_F64,
+    SIN_C,
     DEG,
     DIVERGED,
     G,
@@ -80,7 +100,54 @@ def wrap_angle(a):
 
 
 def atan(x):
-    return np.arctan2(x, 1.0)  # the kernel's atan is atan2(x, 1)
+    """The kernel's polynomial arctangent (model/common.py), same coefficients, same order."""
+    a = np.abs(x)
+    big = a > ATAN_T3P8
+    if x.dtype == np.float64:
+        mid = a > ATAN_MID_F64
+        t = np.where(big, -1.0, np.where(mid, a - 1.0, a)) / np.where(big, a, np.where(mid, a + 1.0, 1.0))
+        z = t * t
+        pz = z * ATAN_P64[0]
+        for k in range(1, 4):
+            pz = (pz + ATAN_P64[k]) * z
+        pz = pz + ATAN_P64[4]
+        qz = z + ATAN_Q64[0]
+        for k in range(1, 5):
+            qz = qz * z + ATAN_Q64[k]
+        more = np.where(big, ATAN_MOREBITS, np.where(mid, 0.5 * ATAN_MOREBITS, 0.0))
+        y = np.where(big, 0.5 * PI, np.where(mid, 0.25 * PI, 0.0)) + ((t * (z * pz / qz) + t) + more)
+    else:
+        f = x.dtype.type
+        mid = a > f(ATAN_MID_F32)
+        t = np.where(big, f(-1.0), np.where(mid, a - f(1.0), a)) / np.where(big, a, np.where(mid, a + f(1.0), f(1.0)))
+        z = t * t
+        pz = z * f(ATAN_P32[0])
+        for k in range(1, 4):
+            pz = (pz + f(ATAN_P32[k])) * z
+        y = np.where(big, f(0.5 * PI), np.where(mid, f(0.25 * PI), f(0.0))) + (pz * t + t)
+    return np.where(x < 0.0, -y, y)
+
+
+def atan2(y, x):
+    r = atan(y / np.where(x == 0.0, 1.0, x))
+    r = np.where(x == 0.0, np.where(y > 0.0, 0.5 * PI, np.where(y < 0.0, -0.5 * PI, 0.0)), r)
+    return np.where(x < 0.0, r + np.where(y >= 0.0, PI, -PI), r)
+
+
+def sincos(x):
+    """The kernel's (sin x, cos x) (model/common.py)."""
+    x = np.asarray(x)
+    k = np.floor(x / PI + 0.5)
+    r = x - k * PI
+    sign = 1.0 - 2.0 * (k - 2.0 * np.floor(0.5 * k))
+    z = r * r
+    n = N_SIN_F64 if x.dtype == np.float64 else N_SIN_F32
+    ps = SIN_C[n] + np.zeros_like(z)
+    pc = COS_C[n] + np.zeros_like(z)
+    for j in range(n - 1, -1, -1):
+        ps = ps * z + SIN_C[j]
+        pc = pc * z + COS_C[j]
+    return sign * (r * ps), sign * pc
 
 
 def sum4(a):
@@ -132,28 +199,31 @@ def thesis_peak(fz, tcc):
 
 def magic(x, b, c, d, e):
     bx = b * x
-    return d * np.sin(c * atan(bx - e * (bx - atan(bx))))
+    return d * sincos(c * atan(bx - e * (bx - atan(bx))))[0]
 
 
 def pure_forces(sigma, fz, p):
+    alpha = atan(sigma)
+
     def thesis():
-        f = thesis_peak(fz, p.tcc) * thesis_shape(atan(sigma) / DEG, p.slide)
+        f = thesis_peak(fz, p.tcc) * thesis_shape(alpha / DEG, p.slide)
         return f, f
 
     def magic_formula():
         dfz = (fz - p.fz0) / p.fz0
         scale = np.maximum(1.0 + p.pload * dfz, 0.1) * fz * p.tcc
         fx0 = magic(sigma, p.b_x, p.c_x, p.mux * scale, p.e_x)
-        fy0 = magic(atan(sigma), p.b_y, p.c_y, p.muy * scale, p.e_y)
+        fy0 = magic(alpha, p.b_y, p.c_y, p.muy * scale, p.e_y)
         return fx0, fy0
 
-    return _branch(p.tyre_model == 0, thesis, magic_formula)
+    fx0, fy0 = _branch(p.tyre_model == 0, thesis, magic_formula)
+    return fx0, fy0, alpha
 
 
 def tyre_forces(sx, sy, fz, p):
     se = np.maximum(np.sqrt(sx * sx + sy * sy), 1e-4)
-    fx0, fy0 = pure_forces(se, fz, p)
-    return fx0 * sx / se, fy0 * sy / se, fx0 / se
+    fx0, fy0, alpha = pure_forces(se, fz, p)
+    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha / DEG
 
 
 # ------------------------------------------------------------------------------------------------
@@ -229,12 +299,12 @@ def profile_height(x, seed, height, road, side, profile, time_input):
         z = np.where(profile == 1, height * u * u * (3.0 - 2.0 * u), z)
     if (profile == 2).any():
         w = np.where(time_input != 0, road.frequency, 1.0 / road.wavelength)
-        sine = np.where(x >= road.at, height * np.sin(2.0 * PI * w * (x - road.at)), 0.0)
+        sine = np.where(x >= road.at, height * sincos(2.0 * PI * w * (x - road.at))[0], 0.0)
         z = np.where(profile == 2, sine, z)
     if (profile == 3).any():
         k = np.arange(N_BANDS)
         phase = 2.0 * PI * (hash_unit(seed, side, k).astype(x.dtype) / 16777216.0)  # (N, bands)
-        terms = road.band_amp * np.cos(2.0 * PI * road.band_n * x + phase)
+        terms = road.band_amp * sincos(2.0 * PI * road.band_n * x + phase)[1]
         rough = np.add.accumulate(terms, axis=1)[:, -1:]  # sequential, as the kernel's += loop
         ramp = np.minimum(x / 2.0, 1.0)
         rough = rough * (ramp * ramp * (3.0 - 2.0 * ramp))
@@ -378,28 +448,28 @@ def path_track(path, idx, x, y):
     return best, tnx * (y - p0y) - tny * (x - p0x)
 
 
-def pure_pursuit(path, idx, x, y, yaw, speed, wheelbase, preview_time, min_preview):
+def pure_pursuit(path, idx, x, y, c_yaw, s_yaw, speed, wheelbase, preview_time, min_preview):
     lookahead = np.maximum(min_preview, preview_time * speed)
     steps = (lookahead / path.ds).astype(np.int32) + 1
     tx, ty = path_point(path, idx + steps)
     dx = tx - x
     dy = ty - y
-    yb = -np.sin(yaw) * dx + np.cos(yaw) * dy
+    yb = -s_yaw * dx + c_yaw * dy
     l2 = np.maximum(dx * dx + dy * dy, 1e-6)
     return atan(2.0 * wheelbase * yb / l2)
 
 
 def drift_angle(vx, vy, speed):
-    return np.where(speed > 1.0, -np.arctan2(vy, vx), 0.0)
+    return np.where(speed > 1.0, -atan2(vy, vx), 0.0)
 
 
-def sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in_sector, plan_speed):
+def sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in_sector, plan_speed, c_yaw, s_yaw):
     counter = np.where(sec.counter != 0, -drift - p.csag * drift_rate, 0.0)
 
     def line():
         lookahead = np.maximum(p.min_preview, p.preview_time * speed)
         dy = sec.y_target - s.y
-        yb = -np.sin(s.yaw) * lookahead + np.cos(s.yaw) * dy
+        yb = -s_yaw * lookahead + c_yaw * dy
         return atan(2.0 * p.wheelbase * yb / (lookahead * lookahead + dy * dy)) - p.csag * drift_rate
 
     def fixed():
@@ -410,7 +480,7 @@ def sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in_sector, plan_
         return np.where(held, (sgn * sec.yaw_limit - yaw) - drift, steer)
 
     def follow_path():
-        return pure_pursuit(path, s.path_idx, s.x, s.y, s.yaw, speed, p.wheelbase, p.preview_time,
+        return pure_pursuit(path, s.path_idx, s.x, s.y, c_yaw, s_yaw, speed, p.wheelbase, p.preview_time,
                             p.min_preview) - p.csag * drift_rate
 
     mode = sec.steer_mode
@@ -579,23 +649,22 @@ def step_lane(p, s, scene):
     # --- wheel kinematics: contact-patch velocity in each wheel's frame
     zero = np.zeros_like(s.steer)
     steer_w = np.concatenate([s.steer, s.steer, zero, zero], axis=1)
-    cs_w = np.cos(steer_w)
-    sn_w = np.sin(steer_w)
+    sn_w, cs_w = sincos(steer_w)
+    s_yaw, c_yaw = sincos(s.yaw)
     u_b = s.vx - s.yaw_rate * p.yc
     v_b = s.vy + s.yaw_rate * p.xc
     u_w = u_b * cs_w + v_b * sn_w
     v_w = -u_b * sn_w + v_b * cs_w
     sx, sy = slips(u_w, v_w, s.omega, p.radius)
-    fx_w, fy_w, kx = tyre_forces(sx, sy, fz, p)
+    fx_w, fy_w, kx, slip_eq_deg = tyre_forces(sx, sy, fz, p)
     fx_w = np.where(hold, fx_w * 0.0, fx_w)
     fy_w = np.where(hold, fy_w * 0.0, fy_w)
-    slip_eq_deg = atan(np.sqrt(sx * sx + sy * sy)) / DEG
 
     # --- driver
     sec = SimpleNamespace(**{k: v[s.sector] for k, v in vars(scene.sectors).items()})
     t_in = s.t - s.t_sector
     exit_prev = sector_exit_value(sec.exit_kind, s, speed, t_in)
-    drift = drift_angle(s.vx, s.vy, speed)
+    drift = s.drift
     course_rate = (s.vx * s.ay - s.vy * s.ax) / np.maximum(speed * speed, 1.0)
     raw_rate = np.where(speed <= 1.0, 0.0, s.yaw_rate - course_rate)
     s.drift_rate = s.drift_rate + (raw_rate - s.drift_rate) * dt / (p.reaction_time + dt)
@@ -604,7 +673,8 @@ def step_lane(p, s, scene):
     if (p.has_path != 0).any():
         v_plan = np.where(p.has_path != 0, plan_speed_at(path, scene.plan, p.lane, s.path_idx, speed, p.preview_time,
                                                                  p.min_preview), 0.0)
-    steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan)
+    steer_t, throttle_t, brake_t = sector_targets(sec, p, s, path, drift, drift_rate, speed, t_in, v_plan,
+                                                  c_yaw, s_yaw)
     steer = rate_limit(s.steer, steer_t, p.max_steer, p.steer_rate, dt)
     tc_slip = max4(slip_eq_deg * p.driven)
     abs_slip = max4(slip_eq_deg)
@@ -643,10 +713,8 @@ def step_lane(p, s, scene):
     vx = s.vx + dt * (ax + s.yaw_rate * s.vy)
     vy = s.vy + dt * (ay - s.yaw_rate * vx)
     yaw_rate = s.yaw_rate + dt * mz / p.iz
-    cy = np.cos(s.yaw)
-    sy_ = np.sin(s.yaw)
-    x = s.x + dt * (vx * cy - vy * sy_)
-    y = s.y + dt * (vx * sy_ + vy * cy)
+    x = s.x + dt * (vx * c_yaw - vy * s_yaw)
+    y = s.y + dt * (vx * s_yaw + vy * c_yaw)
     yaw = s.yaw + dt * yaw_rate
     distance = s.distance + dt * np.sqrt(vx * vx + vy * vy)
     for name, new in (("vx", vx), ("vy", vy), ("yaw_rate", yaw_rate), ("x", x), ("y", y), ("yaw", yaw),
@@ -655,7 +723,8 @@ def step_lane(p, s, scene):
 
     # --- wheel spin (after the chassis: relative to the ground's motion)
     steer_n = np.concatenate([steer, steer, zero, zero], axis=1)
-    u_new = (s.vx - s.yaw_rate * p.yc) * np.cos(steer_n) + (s.vy + s.yaw_rate * p.xc) * np.sin(steer_n)
+    s_n, c_n = sincos(steer_n)
+    u_new = (s.vx - s.yaw_rate * p.yc) * c_n + (s.vy + s.yaw_rate * p.xc) * s_n
     omega = wheel_spin(p, s.omega, u_w, u_new, kx, fx_w, t_drive, t_friction, inertia, dt)
     omega = np.where(hold, s.omega * 0.0, omega)
 
@@ -683,8 +752,9 @@ def step_lane(p, s, scene):
     s.t = s.t + dt
     s.throttle, s.brake, s.rpm, s.ax, s.ay = throttle, brake, rpm, ax, ay
     s.fz, s.fx, s.fy, s.slip_ratio = fz, fx_w, fy_w, sx
-    s.slip_angle = np.arctan2(-v_w, np.maximum(np.abs(u_w), V_LOW))
+    s.slip_tan = -v_w / np.maximum(np.abs(u_w), V_LOW)
     s.zr = zr
+    s.drift = drift_angle(s.vx, s.vy, np.sqrt(s.vx * s.vx + s.vy * s.vy))
 
     # --- path tracking and the sector program
     if (p.has_path != 0).any():
@@ -733,7 +803,7 @@ def check_status(p, s, contact, path):
     s.lift_timer = np.where(contact > 0.5, 0.0, s.lift_timer + p.dt)
     runaway = ((speed > p.max_speed) | (np.abs(s.yaw_rate) > p.max_yaw_rate) | (np.abs(s.roll) > 0.5)
                | (np.abs(s.pitch) > 0.5) | (np.abs(s.z) > 0.5))
-    spun = (speed > 3.0) & (np.abs(drift_angle(s.vx, s.vy, speed)) > p.spin_limit)
+    spun = (speed > 3.0) & (np.abs(s.drift) > p.spin_limit)
     st = s.status
     # the kernel's if / elif chain, last branch first
     st = np.where((st == RUNNING) & (s.t >= p.max_time), TIMEOUT, st)
@@ -760,9 +830,9 @@ def update_metrics(p, s, m, path):
     m.max_wheel_load = np.maximum(m.max_wheel_load, max4(s.fz))
     m.max_roll = np.maximum(m.max_roll, np.abs(s.roll))
     m.max_pitch = np.maximum(m.max_pitch, np.abs(s.pitch))
-    m.max_slip_angle = np.maximum(m.max_slip_angle, max4(np.abs(s.slip_angle)))
+    m.max_slip_angle = np.maximum(m.max_slip_angle, max4(np.abs(s.slip_tan)))  # |tan|, as the kernel
     m.max_slip_ratio = np.maximum(m.max_slip_ratio, max4(np.abs(s.slip_ratio)))
-    m.max_drift = np.maximum(m.max_drift, np.abs(drift_angle(s.vx, s.vy, speed)))
+    m.max_drift = np.maximum(m.max_drift, np.abs(s.drift))
     m.final_speed = speed
     m.min_speed = np.where(s.distance > 10.0, np.minimum(m.min_speed, speed), m.min_speed)
     m.sim_time = s.t
@@ -791,7 +861,7 @@ def trace_frame(s):
     scal = [s.t, s.x, s.y, s.yaw, s.z, s.vz, s.roll, s.roll_rate, s.pitch, s.pitch_rate, s.vx, s.vy,
             np.sqrt(s.vx * s.vx + s.vy * s.vy), s.yaw_rate, s.ax, s.ay, s.steer, s.throttle, s.brake,
             s.gear * 1.0, s.rpm, s.distance, s.lateral_error, s.fuel]
-    wheel = [s.fz, s.fx, s.fy, s.omega, s.spin, s.zu, s.vzu, s.zr, s.slip_angle, s.slip_ratio]
+    wheel = [s.fz, s.fx, s.fy, s.omega, s.spin, s.zu, s.vzu, s.zr, atan(s.slip_tan), s.slip_ratio]
     return np.concatenate([np.asarray(a, np.float64) for a in scal + wheel], axis=1)
 
 
@@ -855,6 +925,7 @@ class NumpyBatch:
         s.zr_prev = np.where(run, zr, s.zr_prev)
         s.zr = np.where(run, zr, s.zr)
         s.fz = np.where(run, p.ft0, s.fz)
+        s.drift = np.where(run, drift_angle(s.vx, s.vy, np.sqrt(s.vx * s.vx + s.vy * s.vy)), s.drift)
         s.n_trace = np.where(run, 0, s.n_trace).astype(np.int32)
         if (run & (p.has_path != 0)).any():  # each vehicle's speed plan (model/plan.py)
             # vehicles with identical parameters have identical plans: plan each distinct one once
@@ -923,7 +994,7 @@ class NumpyBatch:
                 a = v[:, 0] if v.shape[1] == 1 and kinds.get(k) != VEC4 else v
                 out[k] = a.astype(np.int64) if a.dtype == np.int32 else a.astype(np.float64)
             return out
-        return flat(self.m, {}), flat(self.s, STATE_MEMBERS), self.traces, self.scene.splits.copy()
+        return finish_metrics(flat(self.m, {})), flat(self.s, STATE_MEMBERS), self.traces, self.scene.splits.copy()
 
 
 # ------------------------------------------------------------------------------------------------
