@@ -54,14 +54,15 @@ def is_f64() -> bool:
 
 @ti.func
 def atan(x):
-    """Arctangent: reduce |x| to |t| <= tan(pi/8) (f32) or 0.66 (f64), then Cephes' polynomial."""
+    """Arctangent (scalar or elementwise on a vector): reduce |x| to |t| <= tan(pi/8) (f32) or 0.66
+    (f64), then Cephes' polynomial."""
     a = ti.abs(x)
     big = a > ATAN_T3P8
-    y = 0.0
+    mid = a > ti.static(ATAN_MID_F64 if is_f64() else ATAN_MID_F32)
+    t = ti.select(big, -1.0, ti.select(mid, a - 1.0, a)) / ti.select(big, a, ti.select(mid, a + 1.0, 1.0))
+    z = t * t
+    y = ti.select(big, 0.5 * PI, ti.select(mid, 0.25 * PI, 0.0))
     if ti.static(is_f64()):
-        mid = a > ATAN_MID_F64
-        t = ti.select(big, -1.0, ti.select(mid, a - 1.0, a)) / ti.select(big, a, ti.select(mid, a + 1.0, 1.0))
-        z = t * t
         pz = z * ATAN_P64[0]
         for k in ti.static(range(1, 4)):
             pz = (pz + ATAN_P64[k]) * z
@@ -69,16 +70,12 @@ def atan(x):
         qz = z + ATAN_Q64[0]
         for k in ti.static(range(1, 5)):
             qz = qz * z + ATAN_Q64[k]
-        more = ti.select(big, ATAN_MOREBITS, ti.select(mid, 0.5 * ATAN_MOREBITS, 0.0))
-        y = ti.select(big, 0.5 * PI, ti.select(mid, 0.25 * PI, 0.0)) + ((t * (z * pz / qz) + t) + more)
+        y = y + ((t * (z * pz / qz) + t) + ti.select(big, ATAN_MOREBITS, ti.select(mid, 0.5 * ATAN_MOREBITS, 0.0)))
     else:
-        mid = a > ATAN_MID_F32
-        t = ti.select(big, -1.0, ti.select(mid, a - 1.0, a)) / ti.select(big, a, ti.select(mid, a + 1.0, 1.0))
-        z = t * t
         pz = z * ATAN_P32[0]
         for k in ti.static(range(1, 4)):
             pz = (pz + ATAN_P32[k]) * z
-        y = ti.select(big, 0.5 * PI, ti.select(mid, 0.25 * PI, 0.0)) + (pz * t + t)
+        y = y + (pz * t + t)
     return ti.select(x < 0.0, -y, y)
 
 
@@ -92,15 +89,16 @@ def atan2(y, x):
 
 @ti.func
 def sincos(x):
-    """(sin x, cos x): x = k pi + r with |r| <= pi/2, Taylor polynomials in r, sign (-1)^k."""
+    """(sin x, cos x), scalar or elementwise: x = k pi + r with |r| <= pi/2, Taylor polynomials in r,
+    sign (-1)^k."""
     k = ti.floor(x / PI + 0.5)
     r = x - k * PI
     sign = 1.0 - 2.0 * (k - 2.0 * ti.floor(0.5 * k))
     z = r * r
     n = ti.static(N_SIN_F64 if is_f64() else N_SIN_F32)
-    ps = SIN_C[n] * 1.0
-    pc = COS_C[n] * 1.0
-    for j in ti.static(range(n - 1, -1, -1)):
+    ps = z * SIN_C[n] + SIN_C[n - 1]
+    pc = z * COS_C[n] + COS_C[n - 1]
+    for j in ti.static(range(n - 2, -1, -1)):
         ps = ps * z + SIN_C[j]
         pc = pc * z + COS_C[j]
     return sign * (r * ps), sign * pc

@@ -11,7 +11,7 @@ motion; brakes as Coulomb friction that never drives a wheel backwards) -> ride 
 import taichi as ti
 
 from . import common as c
-from .common import G, RPM, atan, clamp, sincos
+from .common import G, RPM, clamp, sincos
 from .driver import (
     drift_angle,
     path_track,
@@ -142,25 +142,22 @@ def step_lane(p: ti.template(), s: ti.template(), sectors: ti.template(), path: 
         s_n, c_n = sincos(steer)
         u_new = ((s.vx - s.yaw_rate * p.yc) * ti.Vector([c_n, c_n, 1.0, 1.0])
                  + (s.vy + s.yaw_rate * p.xc) * ti.Vector([s_n, s_n, 0.0, 0.0]))
-        for w in ti.static(range(4)):
-            d = ti.max(ti.max(ti.abs(omega[w] * p.radius), ti.abs(u_w[w])), c.V_LOW)
-            eps = dt * p.radius * p.radius * kx[w] / (d * inertia[w])  # dt |d(dsl/dt)/d(sl)|, secant
-            f_free = p.radius * (t_drive[w] - p.radius * fx_w[w]) / inertia[w]
-            dsl_fric = dt * p.radius * t_friction[w] / inertia[w]
-            sl = omega[w] * p.radius - u_w[w]
-            du = u_new[w] - u_w[w]
-            w_new = 0.0
-            if omega[w] != 0.0:
-                sgn = 1.0 if omega[w] > 0.0 else -1.0
-                w_new = (u_new[w] + sl + (dt * f_free - sgn * dsl_fric - du) / (1.0 + eps)) / p.radius
-                if w_new * sgn <= 0.0:
-                    w_new = 0.0
-            else:
-                w_free = (u_new[w] + sl + (dt * f_free - du) / (1.0 + eps)) / p.radius
-                hold = dsl_fric / p.radius
-                if ti.abs(w_free) > hold:
-                    w_new = w_free - hold * (1.0 if w_free > 0.0 else -1.0)
-            omega[w] = w_new
+        R = p.radius  # the four wheels as vectors, branch-free (selects), so they vectorise
+        d = ti.max(ti.max(ti.abs(omega * R), ti.abs(u_w)), c.V_LOW)
+        eps = dt * R * R * kx / (d * inertia)  # dt |d(dsl/dt)/d(sl)|, secant
+        f_free = R * (t_drive - R * fx_w) / inertia
+        dsl_fric = dt * R * t_friction / inertia
+        sl = omega * R - u_w
+        du = u_new - u_w
+        # a turning wheel: friction opposes its spin; it stops rather than reverse
+        sgn = ti.select(omega > 0.0, 1.0, -1.0)
+        rolling = (u_new + sl + (dt * f_free - sgn * dsl_fric - du) / (1.0 + eps)) / R
+        rolling = ti.select(rolling * sgn <= 0.0, 0.0, rolling)
+        # a stopped wheel starts to turn only once the free torque beats the friction
+        w_free = (u_new + sl + (dt * f_free - du) / (1.0 + eps)) / R
+        hold = dsl_fric / R
+        stopped = ti.select(ti.abs(w_free) > hold, w_free - hold * ti.select(w_free > 0.0, 1.0, -1.0), 0.0)
+        omega = ti.select(omega != 0.0, rolling, stopped)
     else:
         omega *= 0.0
 
@@ -249,11 +246,7 @@ def check_status(p: ti.template(), s: ti.template(), contact, path: ti.template(
         if not (ti.abs(s.omega[w]) < 1e20 and ti.abs(s.zu[w]) < 1e20):
             finite = False
     speed = ti.sqrt(s.vx * s.vx + s.vy * s.vy)
-    for w in ti.static(range(4)):
-        if contact[w] > 0.5:
-            s.lift_timer[w] = 0.0
-        else:
-            s.lift_timer[w] += p.dt
+    s.lift_timer = ti.select(contact > 0.5, 0.0, s.lift_timer + p.dt)
     if not finite:
         st = c.DIVERGED
     elif (speed > p.max_speed or ti.abs(s.yaw_rate) > p.max_yaw_rate or ti.abs(s.roll) > 0.5

@@ -25,11 +25,9 @@ def slips(u, v, omega, radius):
 
 @ti.func
 def thesis_shape(alpha_deg, sliding_ratio):
-    """Erwood's normalised force vs slip angle (deg, >= 0), made continuous at 8.25 deg (MODEL.md)."""
+    """Erwood's normalised force vs slip angle (deg, >= 0; vec4), made continuous at 8.25 deg (MODEL.md)."""
     f = 0.25 * alpha_deg - 0.015625 * alpha_deg * alpha_deg
-    if alpha_deg > 8.25:
-        f = ti.max(0.999 - 0.0181 * (alpha_deg - 8.25), sliding_ratio)
-    return f
+    return ti.select(alpha_deg > 8.25, ti.max(0.999 - 0.0181 * (alpha_deg - 8.25), sliding_ratio), f)
 
 
 @ti.func
@@ -47,39 +45,23 @@ def magic(x, b, c, d, e):
 
 
 @ti.func
-def pure_forces(sigma, fz, p: ti.template()):
-    """Pure-slip force magnitudes (longitudinal, lateral) at combined slip sigma >= 0 for one wheel,
-    and the equivalent slip angle atan(sigma) [rad] (both models need it; so does the slip limiter)."""
-    fx0 = 0.0
-    fy0 = 0.0
-    alpha = atan(sigma)
+def tyre_forces(sx, sy, fz, p: ti.template()):
+    """Wheel-frame forces (vec4 fx, vec4 fy), the longitudinal secant stiffness dFx/dsigma_x (vec4) and
+    the equivalent slip angle atan(|sigma|) in degrees (vec4), which the slip limiters watch.
+
+    The four wheels are evaluated as vectors, branch-free (the tyre model is one switch per vehicle).
+    Below sigma = 1e-4 the curves are linear to within 1e-8: their secant is used there, so the force
+    direction stays defined at zero slip and one evaluation serves force and stiffness."""
+    se = ti.max(ti.sqrt(sx * sx + sy * sy), 1e-4)
+    alpha = atan(se)  # both models need it, and so do the slip limiters
+    fx0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
+    fy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     if p.tyre_model == 0:
-        f = thesis_peak(fz, p.tcc) * thesis_shape(alpha / DEG, p.slide)
-        fx0 = f
-        fy0 = f
+        fx0 = thesis_peak(fz, p.tcc) * thesis_shape(alpha / DEG, p.slide)
+        fy0 = fx0
     else:
         dfz = (fz - p.fz0) / p.fz0
         scale = ti.max(1.0 + p.pload * dfz, 0.1) * fz * p.tcc
-        fx0 = magic(sigma, p.b_x, p.c_x, p.mux * scale, p.e_x)
+        fx0 = magic(se, p.b_x, p.c_x, p.mux * scale, p.e_x)
         fy0 = magic(alpha, p.b_y, p.c_y, p.muy * scale, p.e_y)
-    return fx0, fy0, alpha
-
-
-@ti.func
-def tyre_forces(sx, sy, fz, p: ti.template()):
-    """Wheel-frame forces (vec4 fx, vec4 fy), the longitudinal secant stiffness dFx/dsigma_x (vec4) and
-    the equivalent slip angle atan(|sigma|) in degrees (vec4), which the slip limiters watch."""
-    fx = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    fy = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    kx = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    slip_deg = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    for w in ti.static(range(4)):
-        # Below sigma = 1e-4 the curves are linear to within 1e-8: use their secant there, so the
-        # force direction stays defined at zero slip and one evaluation serves force and stiffness.
-        se = ti.max(ti.sqrt(sx[w] * sx[w] + sy[w] * sy[w]), 1e-4)
-        fx0, fy0, alpha = pure_forces(se, fz[w], p)
-        fx[w] = fx0 * sx[w] / se
-        fy[w] = fy0 * sy[w] / se
-        kx[w] = fx0 / se
-        slip_deg[w] = alpha / DEG
-    return fx, fy, kx, slip_deg
+    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha / DEG

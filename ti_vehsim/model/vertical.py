@@ -20,13 +20,8 @@ def tyre_load(p: ti.template(), zu, vzu, zr, zr_dot):
     """Tyre vertical force (vec4, >= 0) and contact flags (vec4 of 0/1) at the current state."""
     deflection = p.ft0 / p.kt + zr - zu
     f = p.ft0 + p.kt * (zr - zu) + p.ct * (zr_dot - vzu)
-    contact = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    fz = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    for w in ti.static(range(4)):
-        if deflection[w] > 0.0 and f[w] > 0.0:
-            contact[w] = 1.0
-            fz[w] = f[w]
-    return fz, contact
+    on = (deflection > 0.0) & (f > 0.0)
+    return ti.select(on, f, 0.0), ti.select(on, 1.0, 0.0)
 
 
 @ti.func
@@ -42,34 +37,31 @@ def ride_step(p: ti.template(), s: ti.template(), contact, zr, zr_dot, f_body, m
     qb_mid = qb + 0.5 * dt * vb
     rb = f_body - ti.Vector([0.0, kg * qb_mid[1], kg * qb_mid[2]])
     S = ti.Matrix([[m_sprung, 0.0, 0.0], [0.0, p.ix + kg * dt * dt / 4.0, 0.0], [0.0, 0.0, p.iy + kg * dt * dt / 4.0]])
-    ru = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    a_uu = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    wv = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    for w in ti.static(range(4)):
-        J = ti.Vector([1.0, p.yc[w], -p.xc[w]])
-        zu_mid = s.zu[w] + 0.5 * dt * s.vzu[w]
-        f_susp = p.ks[w] * (zu_mid - J.dot(qb_mid)) + p.cs[w] * (s.vzu[w] - J.dot(vb))
-        f_tyre = -p.ft0[w]
-        wt = 0.0
-        if contact[w] > 0.5:
-            f_tyre = p.kt * (zr[w] - zu_mid) + p.ct * (zr_dot[w] - s.vzu[w])
-            wt = p.ct * dt / 2.0 + p.kt * dt * dt / 4.0
-        rb += f_susp * J
-        ru[w] = -f_susp + f_tyre
-        wv[w] = p.cs[w] * dt / 2.0 + p.ks[w] * dt * dt / 4.0
-        a_uu[w] = p.m_u[w] + wv[w] + wt
+    # the four corners as vectors (they vectorise); J_i = (1, y_i, -x_i), so J_i . q = q0 + y_i q1 - x_i q2
+    jy = p.yc
+    jx = -p.xc
+    zu_mid = s.zu + 0.5 * dt * s.vzu
+    f_susp = p.ks * (zu_mid - (qb_mid[0] + jy * qb_mid[1] + jx * qb_mid[2])) + p.cs * (
+        s.vzu - (vb[0] + jy * vb[1] + jx * vb[2]))
+    in_contact = contact > 0.5
+    f_tyre = ti.select(in_contact, p.kt * (zr - zu_mid) + p.ct * (zr_dot - s.vzu), -p.ft0)
+    wt = ti.select(in_contact, p.ct * dt / 2.0 + p.kt * dt * dt / 4.0, 0.0)
+    ru = -f_susp + f_tyre
+    wv = p.cs * dt / 2.0 + p.ks * dt * dt / 4.0
+    a_uu = p.m_u + wv + wt
+    for w in ti.static(range(4)):  # the body's sums, corner by corner (their order is part of the result)
+        rb += f_susp[w] * ti.Vector([1.0, jy[w], jx[w]])
     rb *= dt
     ru *= dt
     rhs = rb
+    coef = wv * (1.0 - wv / a_uu)
+    load = wv * ru / a_uu
     for w in ti.static(range(4)):
-        J = ti.Vector([1.0, p.yc[w], -p.xc[w]])
-        S += wv[w] * (1.0 - wv[w] / a_uu[w]) * J.outer_product(J)
-        rhs += (wv[w] * ru[w] / a_uu[w]) * J
+        J = ti.Vector([1.0, jy[w], jx[w]])
+        S += coef[w] * J.outer_product(J)
+        rhs += load[w] * J
     dvb = S.inverse() @ rhs
-    dvu = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    for w in ti.static(range(4)):
-        J = ti.Vector([1.0, p.yc[w], -p.xc[w]])
-        dvu[w] = (ru[w] + wv[w] * J.dot(dvb)) / a_uu[w]
+    dvu = (ru + wv * (dvb[0] + jy * dvb[1] + jx * dvb[2])) / a_uu
     qb += dt * (vb + 0.5 * dvb)
     vb += dvb
     s.zu += dt * (s.vzu + 0.5 * dvu)

@@ -142,9 +142,9 @@ def sincos(x):
     sign = 1.0 - 2.0 * (k - 2.0 * np.floor(0.5 * k))
     z = r * r
     n = N_SIN_F64 if x.dtype == np.float64 else N_SIN_F32
-    ps = SIN_C[n] + np.zeros_like(z)
-    pc = COS_C[n] + np.zeros_like(z)
-    for j in range(n - 1, -1, -1):
+    ps = z * SIN_C[n] + SIN_C[n - 1]
+    pc = z * COS_C[n] + COS_C[n - 1]
+    for j in range(n - 2, -1, -1):
         ps = ps * z + SIN_C[j]
         pc = pc * z + COS_C[j]
     return sign * (r * ps), sign * pc
