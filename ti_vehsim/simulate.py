@@ -10,10 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
-import pandas as pd
 
 from .config.load import LoadedScene, load_scene
 from .config.schema import ALL_METRICS
@@ -30,6 +29,9 @@ from .engine.batch import (
     pack_host,
 )
 from .engine.types import METRIC_MEMBERS, PARAM_MEMBERS, STATE_MEMBERS, TRACE_CHANNELS
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where traces are built: it costs ~0.4 s at start-up
 
 
 @dataclass
@@ -149,6 +151,8 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
         if lane in slots:
             k = int(state["n_trace"][lane])
             arr = traces[slots[lane], :k].astype(np.float64)
+            import pandas as pd
+
             trace = pd.DataFrame(arr, columns=list(TRACE_CHANNELS))
             trace["gear"] = trace["gear"].round().astype(int)
         if ls.scene.response == "step_steer":

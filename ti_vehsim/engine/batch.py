@@ -20,7 +20,7 @@ import numpy as np
 import taichi as ti
 
 from ..model.common import OK, RUNNING, atan
-from ..model.driver import drift_angle
+from ..model.driver import PATH_PAD, drift_angle
 from ..model.plan import plan_lane
 from ..model.road import N_BANDS, road_heights
 from ..model.step import check_status, step_lane, update_metrics
@@ -87,8 +87,8 @@ class _PathFields:
     times taken at its timing boundaries."""
 
     def __init__(self, real, n: int, lanes: int) -> None:
-        self.x = ti.field(real, shape=n)
-        self.y = ti.field(real, shape=n)
+        self.x = ti.field(real, shape=n + 2 * PATH_PAD)  # padded: model.driver.PATH_PAD
+        self.y = ti.field(real, shape=n + 2 * PATH_PAD)
         self.curvature = ti.field(real, shape=n)
         self.w = ti.field(real, shape=n)
         self.n = ti.field(ti.i32, shape=())
@@ -249,9 +249,15 @@ class Batch:
         k = len(path.x)
         if k > pf.capacity:
             raise ValueError(f"path has {k} stations, batch was allocated for {pf.capacity}")
-        for name in ("x", "y", "curvature", "w"):
+        for name in ("curvature", "w"):
             arr = np.zeros(pf.capacity, dtype=npreal)
             arr[:k] = getattr(path, name)
+            getattr(pf, name).from_numpy(arr)
+        ring = np.arange(-PATH_PAD, k + PATH_PAD)  # the padding: wrapped around, or the end stations
+        ring = np.mod(ring, k) if path.closed else np.clip(ring, 0, k - 1)
+        for name in ("x", "y"):
+            arr = np.zeros(pf.capacity + 2 * PATH_PAD, dtype=npreal)
+            arr[: k + 2 * PATH_PAD] = np.asarray(getattr(path, name))[ring]
             getattr(pf, name).from_numpy(arr)
         pf.n[None], pf.ds[None], pf.length[None], pf.closed[None] = k, path.ds, path.length, int(path.closed)
         bounds = np.zeros(MAX_SPLITS, dtype=npreal)

@@ -9,6 +9,8 @@ V_LOW = 1.0  # speed floor of the slip definitions [m/s]: smooth, finite slips d
 RPM = 60.0 / (2.0 * 3.141592653589793)  # rad/s -> rpm
 PI = 3.141592653589793
 DEG = PI / 180.0
+INV_PI = 1.0 / PI
+TO_DEG = 180.0 / PI  # multiply by it rather than divide by DEG (a division is 10-20 cycles)
 
 # Wheel order FL, FR, RL, RR. Static per-corner facts used in ti.static loops.
 IS_LEFT = (1.0, 0.0, 1.0, 0.0)
@@ -91,7 +93,7 @@ def atan2(y, x):
 def sincos(x):
     """(sin x, cos x), scalar or elementwise: x = k pi + r with |r| <= pi/2, Taylor polynomials in r,
     sign (-1)^k."""
-    k = ti.floor(x / PI + 0.5)
+    k = ti.floor(x * INV_PI + 0.5)  # a product: a division by a constant stays a division
     r = x - k * PI
     sign = 1.0 - 2.0 * (k - 2.0 * ti.floor(0.5 * k))
     z = r * r

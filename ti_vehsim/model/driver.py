@@ -29,6 +29,11 @@ LIMIT_EXPONENTIAL = 0
 LIMIT_LINEAR = 1
 LIMIT_OFF = 2
 
+# The path's x/y fields are stored with PATH_PAD stations of margin on each side (wrapped for a closed
+# path, the end station repeated for an open one; engine.batch uploads them): the station search
+# reads idx-2 .. idx+8 as straight-line code, without wrapping or clamping an index.
+PATH_PAD = 16
+
 
 @ti.func
 def slip_limit(target, slip_deg, model, max_slip_deg, aggression):
@@ -54,7 +59,7 @@ def path_point(path: ti.template(), k):
             i += n
     else:
         i = ti.min(ti.max(k, 0), n - 1)
-    return ti.Vector([path.x[i], path.y[i]])
+    return ti.Vector([path.x[i + PATH_PAD], path.y[i + PATH_PAD]])
 
 
 @ti.func
@@ -62,12 +67,12 @@ def path_track(path: ti.template(), idx, x, y):
     """Nearest path station near the previous one (unwrapped index), signed lateral offset (left +)."""
     best = idx
     best_d = 1e30
-    for j in range(-2, 9):  # a step moves a car far less than 8 stations; narrow = fast, no jumps
-        pt = path_point(path, idx + j)
-        d = (pt[0] - x) ** 2 + (pt[1] - y) ** 2
-        if d < best_d:
-            best_d = d
-            best = idx + j
+    base = idx + PATH_PAD  # idx is a station (0 <= idx < n), so base + j never leaves the padding
+    for j in ti.static(range(-2, 9)):  # a step moves a car far less than 8 stations; narrow = fast, no jumps
+        d = (path.x[base + j] - x) ** 2 + (path.y[base + j] - y) ** 2
+        closer = d < best_d
+        best_d = ti.select(closer, d, best_d)
+        best = ti.select(closer, idx + j, best)
     if path.closed[None] == 0:
         best = ti.min(ti.max(best, 0), path.n[None] - 1)
     j0 = best

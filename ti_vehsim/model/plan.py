@@ -11,7 +11,7 @@ against.)
 
 import taichi as ti
 
-from .common import G, RPM
+from .common import RPM, G
 from .powertrain import MAX_GEARS, table_torque
 
 V_CAP = 120.0

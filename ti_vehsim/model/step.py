@@ -11,7 +11,7 @@ motion; brakes as Coulomb friction that never drives a wheel backwards) -> ride 
 import taichi as ti
 
 from . import common as c
-from .common import G, RPM, clamp, sincos
+from .common import RPM, G, clamp, sincos
 from .driver import (
     drift_angle,
     path_track,

@@ -10,7 +10,7 @@ combined slip sigma = |(sigma_x, sigma_y)| and points along the slip vector.
 
 import taichi as ti
 
-from .common import DEG, V_LOW, atan, sincos
+from .common import TO_DEG, V_LOW, atan, sincos
 
 THESIS_PEAK_LOAD = 2.9405 / (2.0 * 0.0003)  # N, where the thesis's quadratic peak-force fit tops out
 
@@ -57,11 +57,11 @@ def tyre_forces(sx, sy, fz, p: ti.template()):
     fx0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     fy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     if p.tyre_model == 0:
-        fx0 = thesis_peak(fz, p.tcc) * thesis_shape(alpha / DEG, p.slide)
+        fx0 = thesis_peak(fz, p.tcc) * thesis_shape(alpha * TO_DEG, p.slide)
         fy0 = fx0
     else:
         dfz = (fz - p.fz0) / p.fz0
         scale = ti.max(1.0 + p.pload * dfz, 0.1) * fz * p.tcc
         fx0 = magic(se, p.b_x, p.c_x, p.mux * scale, p.e_x)
         fy0 = magic(alpha, p.b_y, p.c_y, p.muy * scale, p.e_y)
-    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha / DEG
+    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha * TO_DEG

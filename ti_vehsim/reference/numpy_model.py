@@ -53,22 +53,24 @@ from ..model.common import (
     ATAN_Q64,
     ATAN_T3P8,
     COS_C,
-    N_SIN_F32,
-    N_SIN_F64,
-    SIN_C,
     DEG,
     DIVERGED,
-    G,
+    INV_PI,
     LIFT_OFF,
+    N_SIN_F32,
+    N_SIN_F64,
     OFF_TRACK,
     OK,
     PI,
     RPM,
     RUNAWAY,
     RUNNING,
+    SIN_C,
     SPUN,
     TIMEOUT,
+    TO_DEG,
     V_LOW,
+    G,
 )
 from ..model.driver import (
     EXIT_PATH,
@@ -137,7 +139,7 @@ def atan2(y, x):
 def sincos(x):
     """The kernel's (sin x, cos x) (model/common.py)."""
     x = np.asarray(x)
-    k = np.floor(x / PI + 0.5)
+    k = np.floor(x * INV_PI + 0.5)
     r = x - k * PI
     sign = 1.0 - 2.0 * (k - 2.0 * np.floor(0.5 * k))
     z = r * r
@@ -206,7 +208,7 @@ def pure_forces(sigma, fz, p):
     alpha = atan(sigma)
 
     def thesis():
-        f = thesis_peak(fz, p.tcc) * thesis_shape(alpha / DEG, p.slide)
+        f = thesis_peak(fz, p.tcc) * thesis_shape(alpha * TO_DEG, p.slide)
         return f, f
 
     def magic_formula():
@@ -223,7 +225,7 @@ def pure_forces(sigma, fz, p):
 def tyre_forces(sx, sy, fz, p):
     se = np.maximum(np.sqrt(sx * sx + sy * sy), 1e-4)
     fx0, fy0, alpha = pure_forces(se, fz, p)
-    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha / DEG
+    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha * TO_DEG
 
 
 # ------------------------------------------------------------------------------------------------

@@ -23,9 +23,10 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Optional
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.signal import savgol_filter
-from scipy.spatial import cKDTree
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+# scipy itself is imported where it is used: it costs a second at start-up (issue 8's warm start)
 
 if TYPE_CHECKING:  # pragma: no cover
     from .spec import TrackSpec
@@ -192,6 +193,8 @@ class TrackGeometry:
         if s_guess is None:
             tree = self._tree
             if tree is None:
+                from scipy.spatial import cKDTree
+
                 tree = cKDTree(np.column_stack([self.x, self.y]))
                 object.__setattr__(self, "_tree", tree)
             _, i0 = tree.query(np.column_stack([px, py]))
@@ -267,6 +270,9 @@ class TrackGeometry:
 
 # ============================================================================ building
 def _fine_from_points(x, y, w, closed: bool, smoothing: float, h_target: float):
+    from scipy.interpolate import CubicSpline
+    from scipy.signal import savgol_filter
+
     """Fine, nearly arc-length-uniform samples (s, x, y, heading, curvature, width)."""
     pts = np.column_stack([x, y])
     if closed and np.hypot(*(pts[-1] - pts[0])) < 1e-9:
@@ -490,6 +496,8 @@ def find_self_intersections(x, y, closed: bool, max_report: int = 10) -> list[tu
     j1 = (np.arange(nseg) + 1) % n
     seglen = np.hypot(x[j1] - x[:nseg], y[j1] - y[:nseg])
     r = 2.0 * float(seglen.max()) * 1.001 + 1e-12
+    from scipy.spatial import cKDTree
+
     pairs = cKDTree(np.column_stack([x, y])).query_pairs(r, output_type="ndarray")
     if pairs.size == 0:
         return []
@@ -542,6 +550,8 @@ def _check_geometry(g: TrackGeometry) -> None:
     # sum of their half-widths.
     hw = 0.5 * (g.width_left + g.width_right)
     r = 2.0 * float(hw.max())
+    from scipy.spatial import cKDTree
+
     pairs = cKDTree(np.column_stack([g.x, g.y])).query_pairs(r, output_type="ndarray")
     if pairs.size:
         i, j = pairs[:, 0], pairs[:, 1]
