@@ -4,11 +4,7 @@ Each test runs a whole scene (or a shortened copy) through ``simulate(..., fp="f
 through the NumPy model, and compares every trace channel at every recorded sample, the status and
 the on-the-fly metrics. Tolerance: |taichi - numpy| <= RTOL * max(max|numpy| over the run, FLOOR) per
 channel, RTOL = 1e-9 (in practice the two agree bit for bit: same equations in the same order, and
-glibc's libm on both sides).
-
-Slip angles: Taichi 1.7.4 evaluates ``ti.atan2`` of *vector* operands in float32 even with
-``default_fp=ti.f64``; the kernel's slip angles were computed that way (float32 precision, ~1e-7) until
-model/step.py switched to a per-wheel scalar atan2. They are compared at full precision like the rest.
+the same polynomial trigonometry on both sides, model/common.py).
 """
 
 from __future__ import annotations
