@@ -10,6 +10,7 @@ silently ignored setting.
 from __future__ import annotations
 
 import difflib
+import functools
 import os
 import re
 import typing
@@ -73,7 +74,7 @@ def read_yaml(path: str | Path) -> tuple[dict, dict[tuple, int]]:
     path = Path(path)
     try:
         st = path.stat()
-        key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+        key = (_resolved(str(path)), st.st_mtime_ns, st.st_size)
     except OSError:
         key = None
     if key is not None and key in _YAML_CACHE:
@@ -344,11 +345,23 @@ def parse_value(text: str) -> Any:
 # --------------------------------------------------------------------------------------------
 def display_path(p: Path) -> Path:
     """A path as short as it can be shown: relative to the working directory when inside it."""
-    p = Path(os.path.normpath(p))
+    return _display_path(str(p), os.getcwd())
+
+
+@functools.lru_cache(maxsize=4096)
+def _display_path(p: str, cwd: str) -> Path:
+    # memoised: a sweep asks for the same few files thousands of times, and resolve() walks the
+    # file system each time (it was half of a run's validation time)
+    path = Path(os.path.normpath(p))
     try:
-        return p.resolve().relative_to(Path.cwd())
+        return Path(_resolved(str(path))).relative_to(cwd)
     except ValueError:
-        return p
+        return path
+
+
+@functools.lru_cache(maxsize=4096)
+def _resolved(p: str) -> str:
+    return str(Path(p).resolve())
 
 
 class LoadedScene(typing.NamedTuple):

@@ -28,6 +28,7 @@ from .params import MAX_SPLITS, PathArrays
 from .types import (
     METRIC_MEMBERS,
     PARAM_MEMBERS,
+    SECTOR_MEMBERS,
     STATE_MEMBERS,
     TRACE_CHANNELS,
     DeviceTypes,
@@ -167,6 +168,40 @@ class Batch:
                 self.params.trace_slot[i] = -1
 
     @ti.kernel
+    def _k_scene(self, sec: ti.types.ndarray(), sc: ti.types.ndarray(), bands: ti.types.ndarray(),
+                 pxy: ti.types.ndarray(), pcw: ti.types.ndarray(), bounds: ti.types.ndarray()):
+        """The scene every vehicle of the batch shares, in one launch (it was ~30 small from_numpy and
+        field-setter kernels, each loaded at start-up)."""
+        for k in range(N_SECTORS):
+            for j, name in ti.static(list(enumerate(SECTOR_NAMES))):
+                f = ti.static(getattr(self.sectors, name))
+                f[k] = ti.cast(sec[k, j], f.dtype)
+        for c in range(pxy.shape[1]):
+            self.path.x[c] = ti.cast(pxy[0, c], self.types.real)
+            self.path.y[c] = ti.cast(pxy[1, c], self.types.real)
+        for c in range(pcw.shape[1]):
+            self.path.curvature[c] = ti.cast(pcw[0, c], self.types.real)
+            self.path.w[c] = ti.cast(pcw[1, c], self.types.real)
+        for c in range(MAX_SPLITS):
+            self.path.bounds[c] = ti.cast(bounds[c], self.types.real)
+        for c in range(N_BANDS):
+            self.road.band_amp[c] = ti.cast(bands[0, c], self.types.real)
+            self.road.band_n[c] = ti.cast(bands[1, c], self.types.real)
+        r = self.road
+        r.at[None] = ti.cast(sc[0], self.types.real)
+        r.frequency[None] = ti.cast(sc[1], self.types.real)
+        r.wavelength[None] = ti.cast(sc[2], self.types.real)
+        r.ramp[None] = ti.cast(sc[3], self.types.real)
+        for w in ti.static(range(4)):
+            r.side_mask[None][w] = ti.cast(sc[4 + w], self.types.real)
+        pf = self.path
+        pf.n[None] = ti.cast(sc[8], ti.i32)
+        pf.ds[None] = ti.cast(sc[9], self.types.real)
+        pf.length[None] = ti.cast(sc[10], self.types.real)
+        pf.closed[None] = ti.cast(sc[11], ti.i32)
+        pf.n_bounds[None] = ti.cast(sc[12], ti.i32)
+
+    @ti.kernel
     def _k_reset(self, traces: ti.types.ndarray()):
         for i in range(self.capacity):
             p = self.params[i]
@@ -179,7 +214,7 @@ class Batch:
                 s.drift = drift_angle(s.vx, s.vy, ti.sqrt(s.vx * s.vx + s.vy * s.vy))
                 s.n_trace = 0
                 if p.has_path != 0:
-                    self.metrics.plan_lap_time[i] = plan_lane(self.params[i], self.path, i)
+                    self.metrics.plan_lap_time[i] = plan_lane(p, self.path, i)
                 if p.trace_slot >= 0:
                     _record(traces, p.trace_slot, s)
                     s.n_trace = 1
@@ -188,18 +223,19 @@ class Batch:
     @ti.kernel
     def _k_run(self, n_steps: ti.i32, n_lanes: ti.i32, traces: ti.types.ndarray()):
         for i in range(n_lanes):  # up to the last active lane: the parked ones beyond would hog a thread
+            p = self.params[i]  # a local copy: read once per launch, not at every use in every step
             s = self.state[i]
             m = self.metrics[i]
             for _ in range(n_steps):
                 if s.status != RUNNING:
                     break
-                contact = step_lane(self.params[i], s, self.sectors, self.path, self.road, i)
-                check_status(self.params[i], s, contact, self.path)
-                update_metrics(self.params[i], s, m, self.path)
+                contact = step_lane(p, s, self.sectors, self.path, self.road, i)
+                check_status(p, s, contact, self.path)
+                update_metrics(p, s, m, self.path)
                 s.step += 1
-                slot = self.params[i].trace_slot
+                slot = p.trace_slot
                 if slot >= 0:
-                    if s.step % self.params[i].trace_every == 0 or s.status != RUNNING:
+                    if s.step % p.trace_every == 0 or s.status != RUNNING:
                         _record(traces, slot, s)
                         s.n_trace += 1
             self.state[i] = s
@@ -232,38 +268,25 @@ class Batch:
         # Taichi's CPU range-for hands out iterations in blocks of hundreds: a small batch packed into
         # the first lanes would run on one thread. Spread it over SPREAD_LANES lanes instead.
         self.stride = 1 if n <= 1 or n >= SPREAD_LANES else -(-SPREAD_LANES // n)
-        npreal = np.float32 if self.types.real == ti.f32 else np.float64  # from_numpy warns on f64 -> f32
-        sec = np.zeros((N_SECTORS, len(sectors)))
-        for j, name in enumerate(sectors):
+        sec = np.zeros((N_SECTORS, len(SECTOR_NAMES)))
+        for j, name in enumerate(SECTOR_NAMES):
             sec[: len(sectors[name]), j] = sectors[name]
-        for j, name in enumerate(sectors):
-            col = sec[:, j]
-            getattr(self.sectors, name).from_numpy(col.astype(np.int32 if name in _INT_SECTOR else npreal))
-        r = self.road
-        r.at[None], r.frequency[None], r.wavelength[None] = road["at"], road["frequency"], road["wavelength"]
-        r.ramp[None] = road["ramp"]
-        r.band_amp.from_numpy(road["band_amp"].astype(npreal))
-        r.band_n.from_numpy(road["band_n"].astype(npreal))
-        r.side_mask[None] = road["side_mask"].tolist()
-        pf = self.path
         k = len(path.x)
-        if k > pf.capacity:
-            raise ValueError(f"path has {k} stations, batch was allocated for {pf.capacity}")
-        for name in ("curvature", "w"):
-            arr = np.zeros(pf.capacity, dtype=npreal)
-            arr[:k] = getattr(path, name)
-            getattr(pf, name).from_numpy(arr)
+        cap = self.path.capacity
+        if k > cap:
+            raise ValueError(f"path has {k} stations, batch was allocated for {cap}")
         ring = np.arange(-PATH_PAD, k + PATH_PAD)  # the padding: wrapped around, or the end stations
         ring = np.mod(ring, k) if path.closed else np.clip(ring, 0, k - 1)
-        for name in ("x", "y"):
-            arr = np.zeros(pf.capacity + 2 * PATH_PAD, dtype=npreal)
-            arr[: k + 2 * PATH_PAD] = np.asarray(getattr(path, name))[ring]
-            getattr(pf, name).from_numpy(arr)
-        pf.n[None], pf.ds[None], pf.length[None], pf.closed[None] = k, path.ds, path.length, int(path.closed)
-        bounds = np.zeros(MAX_SPLITS, dtype=npreal)
+        pxy = np.zeros((2, cap + 2 * PATH_PAD))
+        pxy[:, : k + 2 * PATH_PAD] = np.stack([np.asarray(path.x)[ring], np.asarray(path.y)[ring]])
+        pcw = np.zeros((2, cap))
+        pcw[:, :k] = np.stack([path.curvature, path.w])
+        bounds = np.zeros(MAX_SPLITS)
         bounds[: len(path.bounds)] = path.bounds
-        pf.bounds.from_numpy(bounds)
-        pf.n_bounds[None] = len(path.bounds)
+        scalars = np.array([road["at"], road["frequency"], road["wavelength"], road["ramp"], *road["side_mask"],
+                            k, path.ds, path.length, int(path.closed), len(path.bounds)], dtype=np.float64)
+        self._k_scene(sec, scalars, np.stack([road["band_amp"], road["band_n"]]).astype(np.float64), pxy, pcw,
+                      bounds)
         self._traces = (np.zeros((n_slots, n_trace, N_CHANNELS)) if n_slots > 0 else self._no_traces)
         self._k_upload(np.ascontiguousarray(params, dtype=np.float64),
                        np.ascontiguousarray(state, dtype=np.float64), n, self.stride)
@@ -304,7 +327,7 @@ class Batch:
                 splits)
 
 
-_INT_SECTOR = {"steer_mode", "counter", "plan", "exit_kind"}
+SECTOR_NAMES = tuple(SECTOR_MEMBERS)
 
 
 @ti.func

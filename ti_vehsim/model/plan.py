@@ -12,7 +12,7 @@ against.)
 import taichi as ti
 
 from .common import RPM, G
-from .powertrain import MAX_GEARS, table_torque
+from .powertrain import table_torque
 
 V_CAP = 120.0
 
@@ -21,12 +21,11 @@ V_CAP = 120.0
 def engine_force_max(p: ti.template(), v):
     """Best tractive force over the gears at speed v (engine at or above its slipper-clutch speed)."""
     best = 0.0
-    for k in ti.static(range(MAX_GEARS)):
-        if k < p.n_gears:
-            ratio = p.ratios[k]
-            rpm = ti.max(v / p.radius * ratio * RPM, p.clutch_rpm)
-            if rpm < p.rev_limit:
-                best = ti.max(best, table_torque(p, rpm) * ratio * p.eff / p.radius)
+    for k in range(p.n_gears):  # a runtime loop: unrolled, its table look-ups made the kernel slow to load
+        ratio = p.ratios[k]
+        rpm = ti.max(v / p.radius * ratio * RPM, p.clutch_rpm)
+        if rpm < p.rev_limit:
+            best = ti.max(best, table_torque(p, rpm) * ratio * p.eff / p.radius)
     return best
 
 
