@@ -152,11 +152,18 @@ class Batch:
     # --- kernels ---------------------------------------------------------------------------------
     @ti.kernel
     def _k_upload(self, P: ti.types.ndarray(), S: ti.types.ndarray(), n: ti.i32, stride: ti.i32):
-        for i in range(self.capacity):  # vehicle r goes to lane r * stride
+        # vehicle r goes to lane r * stride. One loop per group of members: each loop is its own
+        # function for LLVM, which compiles (and loads from the cache) a few mid-size functions much
+        # faster than one huge block.
+        for part in ti.static(UPLOAD_PARTS):
+            for i in range(self.capacity):
+                r = i // stride
+                if i % stride == 0 and r < n:
+                    for name, off, width, is_int in ti.static(part):
+                        _unpack(ti.static(getattr(self.params, name)), P, i, r, off, width, is_int)
+        for i in range(self.capacity):
             r = i // stride
             if i % stride == 0 and r < n:
-                for name, off, width, is_int in ti.static(PARAM_LAYOUT):
-                    _unpack(ti.static(getattr(self.params, name)), P, i, r, off, width, is_int)
                 for name, off, width, is_int in ti.static(STATE_LAYOUT):
                     _unpack(ti.static(getattr(self.state, name)), S, i, r, off, width, is_int)
                 for name, off, width, is_int in ti.static(METRIC_LAYOUT):
@@ -328,6 +335,7 @@ class Batch:
 
 
 SECTOR_NAMES = tuple(SECTOR_MEMBERS)
+UPLOAD_PARTS = tuple(tuple(PARAM_LAYOUT[k:k + 24]) for k in range(0, len(PARAM_LAYOUT), 24))
 
 
 @ti.func
