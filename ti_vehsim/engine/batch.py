@@ -258,10 +258,13 @@ class Batch:
 
     @ti.kernel
     def _k_download(self, S: ti.types.ndarray(), M: ti.types.ndarray(), n: ti.i32, stride: ti.i32):
+        for part in ti.static(DOWNLOAD_PARTS):  # loops of 24 members, as in _k_upload
+            for r in range(n):
+                i = r * stride
+                for name, off, width, is_int in ti.static(part):
+                    _pack(ti.static(getattr(self.state, name)), S, i, r, off, width)
         for r in range(n):
             i = r * stride
-            for name, off, width, is_int in ti.static(STATE_LAYOUT):
-                _pack(ti.static(getattr(self.state, name)), S, i, r, off, width)
             for name, off, width, is_int in ti.static(METRIC_LAYOUT):
                 _pack(ti.static(getattr(self.metrics, name)), M, i, r, off, width)
 
@@ -336,6 +339,7 @@ class Batch:
 
 SECTOR_NAMES = tuple(SECTOR_MEMBERS)
 UPLOAD_PARTS = tuple(tuple(PARAM_LAYOUT[k:k + 24]) for k in range(0, len(PARAM_LAYOUT), 24))
+DOWNLOAD_PARTS = tuple(tuple(STATE_LAYOUT[k:k + 24]) for k in range(0, len(STATE_LAYOUT), 24))
 
 
 @ti.func
