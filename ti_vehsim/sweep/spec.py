@@ -21,7 +21,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, ClassVar, Literal, Optional, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -64,39 +64,35 @@ class NormalDist(_M):
     sd: Positive
 
 
-class UniformDist(_M):
+class _Interval(_M):
+    """A distribution on lo < hi (``kind`` names it in the error)."""
+    kind: ClassVar[str]
     lo: Finite
     hi: Finite
 
     @model_validator(mode="after")
-    def _check(self):
+    def _check_interval(self):
         if not self.lo < self.hi:
-            raise ValueError(f"uniform needs lo < hi (got lo = {self.lo}, hi = {self.hi})")
+            raise ValueError(f"{self.kind} needs lo < hi (got lo = {self.lo}, hi = {self.hi})")
         return self
 
 
-class TruncNormDist(_M):
+class UniformDist(_Interval):
+    kind: ClassVar[str] = "uniform"
+
+
+class TruncNormDist(_Interval):
+    kind: ClassVar[str] = "truncnorm"
     mean: Optional[Finite] = Field(None, description="default: the scene's nominal value")
     sd: Positive
-    lo: Finite
-    hi: Finite
-
-    @model_validator(mode="after")
-    def _check(self):
-        if not self.lo < self.hi:
-            raise ValueError(f"truncnorm needs lo < hi (got lo = {self.lo}, hi = {self.hi})")
-        return self
 
 
-class TriangularDist(_M):
-    lo: Finite
+class TriangularDist(_Interval):
+    kind: ClassVar[str] = "triangular"
     mode: Optional[Finite] = Field(None, description="default: the scene's nominal value")
-    hi: Finite
 
     @model_validator(mode="after")
-    def _check(self):
-        if not self.lo < self.hi:
-            raise ValueError(f"triangular needs lo < hi (got lo = {self.lo}, hi = {self.hi})")
+    def _check_mode(self):
         if self.mode is not None and not self.lo <= self.mode <= self.hi:
             raise ValueError(f"triangular needs lo <= mode <= hi (got {self.lo}, {self.mode}, {self.hi})")
         return self
