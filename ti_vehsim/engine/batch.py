@@ -157,13 +157,13 @@ class Batch:
         # faster than one huge block.
         for part in ti.static(UPLOAD_PARTS):
             for i in range(self.capacity):
-                r = i // stride
-                if i % stride == 0 and r < n:
+                r = _vehicle_of(i, n, stride)
+                if r >= 0:
                     for name, off, width, is_int in ti.static(part):
                         _unpack(ti.static(getattr(self.params, name)), P, i, r, off, width, is_int)
         for i in range(self.capacity):
-            r = i // stride
-            if i % stride == 0 and r < n:
+            r = _vehicle_of(i, n, stride)
+            if r >= 0:
                 for name, off, width, is_int in ti.static(STATE_LAYOUT):
                     _unpack(ti.static(getattr(self.state, name)), S, i, r, off, width, is_int)
                 for name, off, width, is_int in ti.static(METRIC_LAYOUT):
@@ -258,7 +258,7 @@ class Batch:
 
     @ti.kernel
     def _k_download(self, S: ti.types.ndarray(), M: ti.types.ndarray(), n: ti.i32, stride: ti.i32):
-        for part in ti.static(DOWNLOAD_PARTS):  # loops of 24 members, as in _k_upload
+        for part in ti.static(DOWNLOAD_PARTS):  # loops of MEMBERS_PER_LOOP members, as in _k_upload
             for r in range(n):
                 i = r * stride
                 for name, off, width, is_int in ti.static(part):
@@ -338,8 +338,24 @@ class Batch:
 
 
 SECTOR_NAMES = tuple(SECTOR_MEMBERS)
-UPLOAD_PARTS = tuple(tuple(PARAM_LAYOUT[k:k + 24]) for k in range(0, len(PARAM_LAYOUT), 24))
-DOWNLOAD_PARTS = tuple(tuple(STATE_LAYOUT[k:k + 24]) for k in range(0, len(STATE_LAYOUT), 24))
+MEMBERS_PER_LOOP = 24  # upload/download copy members in loops of this many (see _k_upload)
+
+
+def _parts(lay: list) -> tuple:
+    return tuple(tuple(lay[k:k + MEMBERS_PER_LOOP]) for k in range(0, len(lay), MEMBERS_PER_LOOP))
+
+
+UPLOAD_PARTS = _parts(PARAM_LAYOUT)
+DOWNLOAD_PARTS = _parts(STATE_LAYOUT)
+
+
+@ti.func
+def _vehicle_of(i, n, stride):
+    """The vehicle (upload row) in lane i, or -1 for a parked lane: vehicle r sits in lane r * stride."""
+    r = i // stride
+    if i % stride != 0 or r >= n:
+        r = -1
+    return r
 
 
 @ti.func
