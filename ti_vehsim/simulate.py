@@ -105,17 +105,8 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
     path = P.path_arrays(first.scene)
     n = len(loaded)
     slots = {lane: k for k, lane in enumerate(traced)}
-    prow, srow = [], []
-    for lane, ls in enumerate(loaded):
-        row = P.vehicle_params(ls.vehicle)
-        row.update(P.scene_params(ls.scene))
-        row["trace_slot"] = slots.get(lane, -1)
-        prow.append(row)
-        srow.append(P.initial_state(ls.vehicle, ls.scene))
-    max_steps = max(int(math.ceil(ls.scene.limits.max_time / ls.scene.dt)) + 2 for ls in loaded)
-    n_trace = 0
-    if traced:
-        n_trace = max(int(math.ceil(max_steps / r["trace_every"])) + 3 for r in prow)
+    prow, srow, max_steps = P.batch_rows(loaded, lambda lane: slots.get(lane, -1))
+    n_trace = P.trace_length(max_steps, prow) if traced else 0
     batch = get_batch(types, n, len(path.x))
     batch.upload(pack_host(P.stack(prow, PARAM_MEMBERS), PARAM_LAYOUT, PARAM_WIDTH, n),
                  pack_host(P.stack(srow, STATE_MEMBERS), STATE_LAYOUT, STATE_WIDTH, n),

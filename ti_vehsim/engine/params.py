@@ -255,6 +255,26 @@ def initial_state(v: VehicleSpec, scene: SceneSpec) -> dict[str, object]:
     return out
 
 
+def batch_rows(loaded: Sequence, slot_of) -> tuple[list[dict], list[dict], int]:
+    """Runs that share a batch (``LoadedScene``s): each one's parameter row (vehicle and scene settings,
+    ``trace_slot = slot_of(lane)``), its initial state, and the batch's step budget (the longest
+    ``max_time``)."""
+    prow, srow = [], []
+    for lane, ls in enumerate(loaded):
+        row = vehicle_params(ls.vehicle)
+        row.update(scene_params(ls.scene))
+        row["trace_slot"] = slot_of(lane)
+        prow.append(row)
+        srow.append(initial_state(ls.vehicle, ls.scene))
+    max_steps = max(int(math.ceil(ls.scene.limits.max_time / ls.scene.dt)) + 2 for ls in loaded)
+    return prow, srow, max_steps
+
+
+def trace_length(max_steps: int, prow: Sequence[dict]) -> int:
+    """Trace samples to allocate per traced run: every ``trace_every`` steps, the first and the last."""
+    return max(int(math.ceil(max_steps / r["trace_every"])) + 3 for r in prow)
+
+
 def stack(rows: Sequence[dict[str, object]], members: dict[str, object]) -> dict[str, np.ndarray]:
     """Stack per-vehicle dicts into (N,) / (N, k) arrays for ``from_numpy``."""
     out = {}
@@ -266,5 +286,6 @@ def stack(rows: Sequence[dict[str, object]], members: dict[str, object]) -> dict
 
 __all__ = [
     "Corners", "PathArrays", "corners", "vehicle_params", "scene_params",
-    "sector_arrays", "road_arrays", "path_arrays", "grip_line", "initial_state", "stack", "PARAM_MEMBERS",
+    "sector_arrays", "road_arrays", "path_arrays", "grip_line", "initial_state", "batch_rows", "trace_length", "stack",
+    "PARAM_MEMBERS",
 ]

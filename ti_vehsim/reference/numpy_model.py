@@ -26,7 +26,6 @@ Taichi's literals under ``default_fp``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any, Mapping, Sequence
@@ -1017,15 +1016,8 @@ def build_batch(loaded: Sequence[Any], fp: str = "f64", traced: bool = True) -> 
     """A NumpyBatch for already-loaded scenes sharing one scene program, and its step budget."""
     first = loaded[0]
     path = P.path_arrays(first.scene)
-    prow, srow = [], []
-    for lane, ls in enumerate(loaded):
-        row = P.vehicle_params(ls.vehicle)
-        row.update(P.scene_params(ls.scene))
-        row["trace_slot"] = lane if traced else -1
-        prow.append(row)
-        srow.append(P.initial_state(ls.vehicle, ls.scene))
-    max_steps = max(int(math.ceil(ls.scene.limits.max_time / ls.scene.dt)) + 2 for ls in loaded)
-    n_trace = max(int(math.ceil(max_steps / r["trace_every"])) + 3 for r in prow) if traced else 0
+    prow, srow, max_steps = P.batch_rows(loaded, lambda lane: lane if traced else -1)
+    n_trace = P.trace_length(max_steps, prow) if traced else 0
     batch = NumpyBatch(P.stack(prow, PARAM_MEMBERS), P.stack(srow, STATE_MEMBERS), P.sector_arrays(first.scene, path),
                        P.road_arrays(first.scene), path, fp=fp, n_trace=n_trace)
     return batch, max_steps
