@@ -159,13 +159,11 @@ class Batch:
             for i in range(self.capacity):
                 r = _vehicle_of(i, n, stride)
                 if r >= 0:
-                    for name, off, width, is_int in ti.static(part):
-                        _unpack(ti.static(getattr(self.params, name)), P, i, r, off, width, is_int)
+                    _unpack(self.params, P, i, r, part)
         for i in range(self.capacity):
             r = _vehicle_of(i, n, stride)
             if r >= 0:
-                for name, off, width, is_int in ti.static(STATE_LAYOUT):
-                    _unpack(ti.static(getattr(self.state, name)), S, i, r, off, width, is_int)
+                _unpack(self.state, S, i, r, STATE_LAYOUT)
                 for name, off, width, is_int in ti.static(METRIC_LAYOUT):
                     ti.static(getattr(self.metrics, name))[i] = 0.0
                 self.metrics.min_wheel_load[i] = 1e30
@@ -261,12 +259,10 @@ class Batch:
         for part in ti.static(DOWNLOAD_PARTS):  # loops of MEMBERS_PER_LOOP members, as in _k_upload
             for r in range(n):
                 i = r * stride
-                for name, off, width, is_int in ti.static(part):
-                    _pack(ti.static(getattr(self.state, name)), S, i, r, off, width)
+                _pack(self.state, S, i, r, part)
         for r in range(n):
             i = r * stride
-            for name, off, width, is_int in ti.static(METRIC_LAYOUT):
-                _pack(ti.static(getattr(self.metrics, name)), M, i, r, off, width)
+            _pack(self.metrics, M, i, r, METRIC_LAYOUT)
 
     # --- host side -----------------------------------------------------------------------------
     def upload(self, params: np.ndarray, state: np.ndarray, sectors: dict, road: dict, path: PathArrays,
@@ -358,25 +354,30 @@ def _vehicle_of(i, n, stride):
     return r
 
 
+# One call per group of members, not per member: each ti.func call costs the Python front end a parse
+# of its source at every start-up (one call per member, ~130 in all, was 0.1 s of a warm start).
 @ti.func
-def _unpack(f: ti.template(), A: ti.template(), i, r, off: ti.template(), width: ti.template(),
-            is_int: ti.template()):
-    """Row r of the host matrix A into lane i of field f."""
-    if ti.static(width == 0):
-        f[i] = ti.cast(A[r, off], f.dtype)
-    else:
-        for c in ti.static(range(width)):
-            f[i][c] = ti.cast(A[r, off + c], f.dtype)
+def _unpack(owner: ti.template(), A: ti.template(), i, r, members: ti.template()):
+    """Row r of the host matrix A into lane i of ``members`` (layout entries) of struct field owner."""
+    for name, off, width, is_int in ti.static(members):
+        f = ti.static(getattr(owner, name))
+        if ti.static(width == 0):
+            f[i] = ti.cast(A[r, off], f.dtype)
+        else:
+            for c in ti.static(range(width)):
+                f[i][c] = ti.cast(A[r, off + c], f.dtype)
 
 
 @ti.func
-def _pack(f: ti.template(), A: ti.template(), i, r, off: ti.template(), width: ti.template()):
-    """Lane i of field f into row r of the host matrix A."""
-    if ti.static(width == 0):
-        A[r, off] = ti.cast(f[i], ti.f64)
-    else:
-        for c in ti.static(range(width)):
-            A[r, off + c] = ti.cast(f[i][c], ti.f64)
+def _pack(owner: ti.template(), A: ti.template(), i, r, members: ti.template()):
+    """Lane i of ``members`` (layout entries) of struct field owner into row r of the host matrix A."""
+    for name, off, width, is_int in ti.static(members):
+        f = ti.static(getattr(owner, name))
+        if ti.static(width == 0):
+            A[r, off] = ti.cast(f[i], ti.f64)
+        else:
+            for c in ti.static(range(width)):
+                A[r, off + c] = ti.cast(f[i][c], ti.f64)
 
 
 @ti.func
