@@ -280,6 +280,11 @@ def parse_path(path: str) -> tuple:
     """'vehicle.powertrain.gear_ratios[2]' -> ('vehicle', 'powertrain', 'gear_ratios', 2)."""
     if not isinstance(path, str) or not path:
         raise ConfigError(f"override path {path!r}: expected a dotted key path such as vehicle.mass.driver")
+    return _parse_path(path)
+
+
+@functools.lru_cache(maxsize=4096)  # a sweep parses the same few keys for every run
+def _parse_path(path: str) -> tuple:
     out: list = []
     for piece in path.split("."):
         m = _PART.match(piece)
@@ -288,6 +293,18 @@ def parse_path(path: str) -> tuple:
         out.append(m.group(1))
         out += [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
     return tuple(out)
+
+
+@functools.lru_cache(maxsize=1024)  # the schema is fixed: a sweep takes the same steps for every run
+def _schema_step(models: tuple, part: str) -> tuple[list[str], tuple]:
+    """The key names the candidate ``models`` allow, and the models that key ``part`` can hold."""
+    names = sorted({n for m in models for n in m.model_fields})
+    nxt: list[type[BaseModel]] = []
+    for m in models:
+        f = m.model_fields.get(part)
+        if f is not None:
+            nxt += _unwrap(f.annotation)
+    return names, tuple(nxt)
 
 
 def set_path(data: dict, model: type[BaseModel], path: tuple, value: Any, shown: str) -> dict:
@@ -308,18 +325,13 @@ def set_path(data: dict, model: type[BaseModel], path: tuple, value: Any, shown:
             if not isinstance(node, dict):
                 raise ConfigError(f"override '{shown}': {_fmt_path(path[:i])} is not a mapping")
             models = _pick_union(models, node)
-            names = sorted({n for m in models for n in m.model_fields})
+            names, nxt = _schema_step(tuple(models), part)
             if part not in names:
                 close = difflib.get_close_matches(part, names, n=1, cutoff=0.6)
                 hint = f"; did you mean '{_fmt_path(path[:i] + (close[0],))}'?" if close else ""
                 raise ConfigError(f"override '{shown}': no key '{part}' at "
                                   f"{_fmt_path(path[:i]) if i else 'the top level'}{hint}")
-            nxt: list[type[BaseModel]] = []
-            for m in models:
-                f = m.model_fields.get(part)
-                if f is not None:
-                    nxt += _unwrap(f.annotation)
-            models = nxt
+            models = list(nxt)
         if last:
             node[part] = value
             break
