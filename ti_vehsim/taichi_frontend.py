@@ -30,6 +30,7 @@ import taichi as ti
 
 TAICHI_VERSION = (1, 7, 4)
 _WS_TO_SPACE = {ord(c): " " for c in "\t\n\x0b\x0c\r"}
+_MEMO_LIMIT = 200_000  # positions (this package's kernels have ~6 000)
 
 
 class _FastWrapper(textwrap.TextWrapper):
@@ -55,6 +56,8 @@ def _memoised_pos_info(original):
                body[0].lineno if isinstance(body, list) and body else None)
         info = memo.get(key)
         if info is None:
+            if len(memo) >= _MEMO_LIMIT:  # a long session compiling many kernels: start again
+                memo.clear()
             info = memo[key] = original(self, node)
         return info
 
@@ -87,8 +90,8 @@ def install() -> bool:
         return True
     ctx.get_pos_info = _memoised_pos_info(ctx.get_pos_info)
     utils.TextWrapper = _FastWrapper
-    kernel_impl.getsourcelines = functools.lru_cache(maxsize=None)(kernel_impl.getsourcelines)
-    kernel_impl.getsourcefile = functools.lru_cache(maxsize=None)(kernel_impl.getsourcefile)
+    kernel_impl.getsourcelines = functools.lru_cache(maxsize=4096)(kernel_impl.getsourcelines)
+    kernel_impl.getsourcefile = functools.lru_cache(maxsize=4096)(kernel_impl.getsourcefile)
     fast = _inside_class_fast(kernel_impl._KERNEL_CLASS_STACKFRAME_STMT_RES)
     fast.original = kernel_impl._inside_class
     kernel_impl._inside_class = fast
