@@ -154,3 +154,11 @@ def test_same_offline_cache_key(tmp_path):
         kernels = sorted(p.name for p in cache.iterdir() if p.suffix == ".tic")
         assert len(kernels) == 1, kernels  # the second run found the first run's kernel
     assert results[0] == results[1] and results[0]
+
+
+def test_fast_wrapper_with_other_options_is_textwrapper():
+    for opts in ({"initial_indent": "> "}, {"drop_whitespace": False}, {"max_lines": 1}, {"width": 10},
+                 {"fix_sentence_endings": True}, {"expand_tabs": False}):
+        for text in ["  a b  ", "x. y", "\tq\t", "word " * 5]:
+            assert (taichi_frontend._FastWrapper(**opts).wrap(text)
+                    == textwrap.TextWrapper(**opts).wrap(text)), (opts, text)

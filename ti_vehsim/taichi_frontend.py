@@ -36,13 +36,19 @@ _MEMO_LIMIT = 200_000  # positions (this package's kernels have ~6 000)
 class _FastWrapper(textwrap.TextWrapper):
     """TextWrapper whose ``wrap`` answers text that fits in one line without splitting it into
     chunks (the same result: TextWrapper keeps leading blanks of a first line and drops trailing
-    ones). Only for the default options, which is how Taichi builds it."""
+    ones). With any option other than the defaults (Taichi uses the defaults) it is TextWrapper."""
+
+    def _defaults(self) -> bool:
+        return (self.expand_tabs and self.replace_whitespace and self.drop_whitespace
+                and not (self.initial_indent or self.subsequent_indent or self.fix_sentence_endings)
+                and self.max_lines is None)
 
     def wrap(self, text):
-        munged = text.expandtabs(self.tabsize).translate(_WS_TO_SPACE)
-        if len(munged) <= self.width and munged.isascii():
-            line = munged.rstrip(" ")
-            return [line] if line else []
+        if self._defaults():
+            munged = text.expandtabs(self.tabsize).translate(_WS_TO_SPACE)
+            if len(munged) <= self.width and munged.isascii():
+                line = munged.rstrip(" ")
+                return [line] if line else []
         return super().wrap(text)
 
 

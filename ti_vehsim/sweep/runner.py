@@ -98,7 +98,7 @@ def _defer_sigint():
 def _gc_paused():
     """No cyclic garbage collection while a chunk's runs are validated: the thousands of small
     objects each run allocates kept triggering full collections over everything the process holds
-    (Taichi, pandas), a third of the validation time (2.84 -> 1.87 s for 10 000 runs). Memory is
+    (Taichi, pandas): 10 000 runs validated in 2.04 s instead of 2.86 s. Memory is
     freed by reference counting meanwhile; collection resumes after the chunk."""
     was = gc.isenabled()
     gc.disable()
