@@ -91,7 +91,7 @@ def vehicle_params(v: VehicleSpec) -> dict[str, object]:
         "cg_h": v.cg.z, "wheelbase": v.geometry.wheelbase, "xc": c.xc, "yc": c.yc, "m_u": mu,
         "ks": ks, "cs": cs, "kt": tyre.vertical_stiffness, "ct": tyre.vertical_damping, "ft0": c.ft0,
         "radius": tyre.loaded_radius, "iw": tyre.wheel_inertia, "t_bear": tyre.bearing_friction,
-        "tcc": tyre.tcc, "slide": getattr(tyre, "sliding_ratio", 0.7),
+        "tcc": tyre.tcc, "slide": 0.7 if mf else tyre.sliding_ratio,  # the thesis fit only (unused by MF)
         "mux": mf.mu_x if mf else 1.0, "muy": mf.mu_y if mf else 1.0,
         "pload": mf.load_sensitivity if mf else 0.0, "fz0": mf.nominal_load if mf else 1000.0,
         "b_x": mf.b_x if mf else 1.0, "c_x": mf.c_x if mf else 1.0, "e_x": mf.e_x if mf else 0.0,
