@@ -74,7 +74,6 @@ SECTOR_MEMBERS: dict[str, object] = {
 }
 
 
-
 def finish_metrics(m: dict) -> dict:
     """Host-side finish of the downloaded metrics: the device keeps the largest |tan(slip angle)|
     (atan is monotonic, so one atan at the end replaces four per step)."""

@@ -24,11 +24,10 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from scipy.spatial import cKDTree
 # scipy itself is imported where it is used: it costs a second at start-up (issue 8's warm start)
-
 if TYPE_CHECKING:  # pragma: no cover
+    from scipy.spatial import cKDTree
+
     from .spec import TrackSpec
 
 __all__ = ["TrackGeometry", "Projection", "build_geometry", "find_self_intersections"]
@@ -270,10 +269,10 @@ class TrackGeometry:
 
 # ============================================================================ building
 def _fine_from_points(x, y, w, closed: bool, smoothing: float, h_target: float):
+    """Fine, nearly arc-length-uniform samples (s, x, y, heading, curvature, width)."""
     from scipy.interpolate import CubicSpline
     from scipy.signal import savgol_filter
 
-    """Fine, nearly arc-length-uniform samples (s, x, y, heading, curvature, width)."""
     pts = np.column_stack([x, y])
     if closed and np.hypot(*(pts[-1] - pts[0])) < 1e-9:
         pts, w = pts[:-1], w[:-1]
