@@ -144,6 +144,19 @@ def _unwrap(annotation: Any) -> list[type[BaseModel]]:
     return []
 
 
+@functools.lru_cache(maxsize=1024)  # the schema is fixed: a sweep takes the same steps for every run
+def _schema_step(models: tuple, part: str) -> tuple[tuple[str, ...], tuple]:
+    """The key names the candidate ``models`` allow (sorted), and the models that key ``part`` can hold.
+    Shared by the override walk and the error messages; cached, so callers get tuples."""
+    names = tuple(sorted({n for m in models for n in m.model_fields}))
+    nxt: list[type[BaseModel]] = []
+    for m in models:
+        f = m.model_fields.get(part)
+        if f is not None:
+            nxt += _unwrap(f.annotation)
+    return names, tuple(nxt)
+
+
 def _model_at(model: type[BaseModel], loc: tuple, data: Any) -> tuple[list[type[BaseModel]], tuple]:
     """Walk ``loc`` (data keys, no union tags) through the schema; returns the candidate models."""
     models = [model]
@@ -151,12 +164,7 @@ def _model_at(model: type[BaseModel], loc: tuple, data: Any) -> tuple[list[type[
         if isinstance(part, int):
             data = data[part] if isinstance(data, list) and part < len(data) else None
             continue
-        nxt: list[type[BaseModel]] = []
-        for m in models:
-            f = m.model_fields.get(part)
-            if f is None:
-                continue
-            nxt += _unwrap(f.annotation)
+        nxt = list(_schema_step(tuple(models), part)[1])
         data = data.get(part) if isinstance(data, dict) else None
         models = _pick_union(nxt, data)
     return models, loc
@@ -186,21 +194,14 @@ def _strip_tags(model: type[BaseModel], loc: tuple) -> tuple:
         if isinstance(part, int):
             out.append(part)
             continue
-        names = set()
-        for m in models:
-            names |= set(m.model_fields)
+        names, nxt = _schema_step(tuple(models), part)
         if part not in names and models:
             tags = {_literal_of(m, "model") for m in models}
             if part in tags:
                 models = [m for m in models if _literal_of(m, "model") == part]
                 continue
         out.append(part)
-        nxt: list[type[BaseModel]] = []
-        for m in models:
-            f = m.model_fields.get(part)
-            if f is not None:
-                nxt += _unwrap(f.annotation)
-        models = nxt or models
+        models = list(nxt) or models
     return tuple(out)
 
 
@@ -217,7 +218,7 @@ def _message(err: dict, model: type[BaseModel], data: Any) -> tuple[tuple, str]:
     if kind == "extra_forbidden":
         parent, key = loc[:-1], loc[-1]
         models, _ = _model_at(model, parent, data)
-        names = sorted({n for m in models for n in m.model_fields})
+        names = _schema_step(tuple(models), str(key))[0]
         close = difflib.get_close_matches(str(key), names, n=1, cutoff=0.6)
         hint = f" (did you mean '{close[0]}'?)" if close else f" (expected one of: {', '.join(names)})"
         return loc, f"unknown key '{key}'{hint}"
@@ -293,18 +294,6 @@ def _parse_path(path: str) -> tuple:
         out.append(m.group(1))
         out += [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
     return tuple(out)
-
-
-@functools.lru_cache(maxsize=1024)  # the schema is fixed: a sweep takes the same steps for every run
-def _schema_step(models: tuple, part: str) -> tuple[list[str], tuple]:
-    """The key names the candidate ``models`` allow, and the models that key ``part`` can hold."""
-    names = sorted({n for m in models for n in m.model_fields})
-    nxt: list[type[BaseModel]] = []
-    for m in models:
-        f = m.model_fields.get(part)
-        if f is not None:
-            nxt += _unwrap(f.annotation)
-    return names, tuple(nxt)
 
 
 def set_path(data: dict, model: type[BaseModel], path: tuple, value: Any, shown: str) -> dict:
