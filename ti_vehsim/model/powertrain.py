@@ -7,22 +7,29 @@ from .common import RPM
 
 MAX_TABLE = 32
 MAX_GEARS = 8
+assert MAX_TABLE & (MAX_TABLE - 1) == 0, "table_torque's binary search needs a power of two"
+SEARCH_HALVES = tuple(MAX_TABLE >> j for j in range(1, MAX_TABLE.bit_length()))  # 16, 8, 4, 2, 1
 
 
 @ti.func
 def table_torque(p: ti.template(), rpm):
-    """Full-throttle torque by linear interpolation in the table (flat beyond its ends)."""
+    """Full-throttle torque by linear interpolation in the table (flat beyond its ends).
+
+    The interval tq_rpm[k-1] <= rpm < tq_rpm[k] is found by a branch-free binary search: k counts the
+    table entries at or below rpm. The table increases strictly and is padded with its last entry, which
+    lies above rpm here, so the count over all MAX_TABLE entries is the count over the first n_tq (a
+    linear scan of the 31 intervals was 7 % of a step)."""
     tq = p.tq_val[0]
     n = p.n_tq
     if rpm >= p.tq_rpm[n - 1]:
         tq = p.tq_val[n - 1]
     elif rpm > p.tq_rpm[0]:
-        for k in range(1, MAX_TABLE):
-            if k < n:
-                r0 = p.tq_rpm[k - 1]
-                r1 = p.tq_rpm[k]
-                if rpm >= r0 and rpm < r1:
-                    tq = p.tq_val[k - 1] + (p.tq_val[k] - p.tq_val[k - 1]) * (rpm - r0) / (r1 - r0)
+        k = 0
+        for half in ti.static(SEARCH_HALVES):
+            k = ti.select(p.tq_rpm[k + half - 1] <= rpm, k + half, k)
+        r0 = p.tq_rpm[k - 1]
+        r1 = p.tq_rpm[k]
+        tq = p.tq_val[k - 1] + (p.tq_val[k] - p.tq_val[k - 1]) * (rpm - r0) / (r1 - r0)
     return tq
 
 

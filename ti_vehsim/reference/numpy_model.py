@@ -239,7 +239,7 @@ def _take(table, k):
 
 def table_torque(p, rpm):
     """Linear interpolation in the (strictly increasing) table at rpm (N, m); the interval is the one the
-    kernel's search loop finds: tq_rpm[k-1] <= rpm < tq_rpm[k] with k < n_tq."""
+    kernel's binary search finds: tq_rpm[k-1] <= rpm < tq_rpm[k] with k < n_tq."""
     n = p.n_tq
     last = _take(p.tq_val, n - 1)
     used = (np.arange(p.tq_rpm.shape[1]) < n)[:, None, :]
