@@ -12,7 +12,8 @@ driver with traction control and anti-lock, on-the-fly metrics; no traces):
 * ``first_call_s``: the first upload + launch at a batch capacity in this process (JIT compile, or
   loading it from Taichi's offline cache when that is warm), reported separately;
 * ``cold_compile_s``: a fresh process with an empty offline cache, to the end of the first launch;
-* ``startup_warm_s``: a fresh process with the warm cache, from spawn to the end of the first launch;
+* ``startup_warm_s``: a fresh process with the warm cache (a fresh process before it fills the cache with
+  what this one compiled), from spawn to the end of the first launch;
 * ``bytes_per_vehicle``: device memory of one lane (parameters, state, metrics, its speed-plan row and
   split times); ``numpy_bytes_per_vehicle``: its arrays plus the peak of one step's temporaries,
   per vehicle;
@@ -211,7 +212,11 @@ def run_bench(ns: list[int], *, arch: str = "cpu", fp: str = "f32", steps: int =
         out["python_single_vehicle_steps_per_s"] = one["numpy_vehicle_steps_per_s"]
         out["python_single_vehicle_note"] = "the NumPy model at N = 1 (per-call overhead bound)"
     if startup:
-        info = _startup(arch, fp, 1, None)  # the cache is warm now: this process just used it
+        # Taichi writes the kernels it compiled to the offline cache when its process exits, so those
+        # this process compiled are not there yet: a first fresh process fills in what is missing
+        # (the cold compile's temporary cache is gone), the second one measures the warm start.
+        _startup(arch, fp, 1, None)
+        info = _startup(arch, fp, 1, None)
         out["startup_warm_s"] = info["wall_s"]
         out["startup_warm_parts"] = {k: info[k] for k in ("import_s", "init_s", "first_launch_s")}
     return out
