@@ -71,9 +71,13 @@ def ensure_init(arch: str = "cpu", fp: str = "f32") -> DeviceTypes:
         raise ValueError(f"fp must be f32 or f64, got {fp!r}")
     real = ti.f32 if fp == "f32" else ti.f64
     cache = os.environ.get("TI_VEHSIM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "ti_vehsim"))
+    # On the CPU, Taichi's own "advanced" IR passes (CSE, store forwarding, ... over the whole kernel)
+    # took two thirds of a cold compile (23 -> 8 s without them) and bought nothing at run time: LLVM
+    # runs its own optimisations on the IR anyway (same vehicle-steps/s within the noise, results
+    # unchanged). Not measured on a GPU, so left on there.
     with contextlib.redirect_stdout(sys.stderr):  # "[Taichi] Starting on arch=..." is a print
         ti.init(arch=archs[arch], default_fp=real, offline_cache=True, offline_cache_file_path=cache,
-                log_level=ti.WARN, fast_math=False, unrolling_limit=0)
+                log_level=ti.WARN, fast_math=False, unrolling_limit=0, advanced_optimization=arch != "cpu")
     if arch != "cpu" and ti.lang.impl.current_cfg().arch == ti.x64:
         raise RuntimeError(f"arch {arch} was asked for but Taichi fell back to the CPU (no such device here)")
     types = make_types(real)
