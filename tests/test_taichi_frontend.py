@@ -26,6 +26,7 @@ def test_installed_once_on_taichi_174():
     assert hasattr(utils.ASTTransformerContext.get_pos_info, "original")
     assert not hasattr(utils.ASTTransformerContext.get_pos_info.original, "original")  # not wrapped twice
     assert utils.TextWrapper is taichi_frontend._FastWrapper
+    assert kernel_impl.textwrap is taichi_frontend._Textwrap
 
 
 _TEXT = st.text(alphabet=st.sampled_from(list("ab_=(),.:^-+ \t") + ["\u00e9", "\u00a0", "\r", "\x0c"]),
@@ -36,6 +37,24 @@ _TEXT = st.text(alphabet=st.sampled_from(list("ab_=(),.:^-+ \t") + ["\u00e9", "\
 @given(_TEXT)
 def test_fast_wrapper_wraps_as_textwrapper(text):
     assert taichi_frontend._FastWrapper(width=80).wrap(text) == textwrap.TextWrapper(width=80).wrap(text)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(_TEXT)
+def test_fast_fill_of_source_lines_is_textwraps(text):
+    # Taichi's kernel_impl fills every source line with these options before parsing it
+    assert taichi_frontend._Textwrap.fill(text, tabsize=4, width=9999) == textwrap.fill(text, tabsize=4, width=9999)
+
+
+def test_fast_fill_of_this_package_source_is_textwraps():
+    import pathlib
+
+    import ti_vehsim
+
+    for path in sorted(pathlib.Path(ti_vehsim.__file__).parent.rglob("*.py")):
+        for line in path.read_text().splitlines(keepends=True):
+            assert (taichi_frontend._Textwrap.fill(line, tabsize=4, width=9999)
+                    == textwrap.fill(line, tabsize=4, width=9999)), (path.name, line)
 
 
 def test_fast_wrapper_edges():

@@ -2,7 +2,7 @@
 
 With the offline cache warm, a new process still runs Taichi's Python AST transformer over every
 kernel (the cache key is a hash of the IR it builds). Profiled on the rollout, reset, upload and
-scene kernels, more than half of that transform went into three things whose results never change
+scene kernels, more than half of that transform went into a few things whose results never change
 within a process:
 
 * ``ASTTransformerContext.get_pos_info``: for each of ~34 000 visited AST nodes Taichi formats the
@@ -12,6 +12,9 @@ within a process:
 * ``TextWrapper(width=80).wrap`` of those lines: a line that fits in 80 columns comes back as
   itself less its trailing blanks. That case is answered directly (``_FastWrapper``); any other
   text goes to TextWrapper.
+* ``textwrap.fill(line, tabsize=4, width=9999)`` of every source line of a kernel or ti.func, once
+  per call site, which Taichi does to expand tabs before parsing (~2 650 lines per start): the same
+  one-line answer, through ``_FastWrapper``.
 * ``getsourcelines`` / ``getsourcefile`` of each ti.func, once per call site (335 per process),
   and ``inspect.getframeinfo`` once per decorated function (``_inside_class``): memoised per
   function, and the one source line read from ``linecache`` directly.
@@ -52,6 +55,17 @@ class _FastWrapper(textwrap.TextWrapper):
         return super().wrap(text)
 
 
+class _Textwrap:
+    """What Taichi's kernel_impl uses of the textwrap module (``fill``, ``dedent``), with ``fill``
+    through _FastWrapper: ``textwrap.fill(text, **kw)`` is ``TextWrapper(**kw).fill(text)``."""
+
+    dedent = staticmethod(textwrap.dedent)
+
+    @staticmethod
+    def fill(text, **kwargs):
+        return _FastWrapper(**kwargs).fill(text)
+
+
 def _memoised_pos_info(original):
     memo = {}
 
@@ -85,7 +99,7 @@ def _inside_class_fast(patterns):
 
 
 def install() -> bool:
-    """Replace the four pieces (once per process); False where Taichi is not 1.7.4."""
+    """Replace the five pieces (once per process); False where Taichi is not 1.7.4."""
     if tuple(ti.__version__) != TAICHI_VERSION:
         return False
     from taichi.lang import kernel_impl
@@ -96,6 +110,7 @@ def install() -> bool:
         return True
     ctx.get_pos_info = _memoised_pos_info(ctx.get_pos_info)
     utils.TextWrapper = _FastWrapper
+    kernel_impl.textwrap = _Textwrap
     kernel_impl.getsourcelines = functools.lru_cache(maxsize=4096)(kernel_impl.getsourcelines)
     kernel_impl.getsourcefile = functools.lru_cache(maxsize=4096)(kernel_impl.getsourcefile)
     fast = _inside_class_fast(kernel_impl._KERNEL_CLASS_STACKFRAME_STMT_RES)
