@@ -22,7 +22,7 @@ driver with traction control and anti-lock, on-the-fly metrics; no traces):
 * ``python_single_vehicle_steps_per_s``: the NumPy model at N = 1 - what one vehicle costs in plain
   Python calling NumPy (dominated by per-call overhead; there is no separate scalar loop).
 
-Set ``TI_VEHSIM_BENCH_COLD=0`` to skip the cold-compile subprocess (about 30 s per precision).
+Set ``TI_VEHSIM_BENCH_COLD=0`` to skip the cold-compile subprocess (about 10 s per precision).
 """
 
 from __future__ import annotations

@@ -39,7 +39,8 @@ _MEMO_LIMIT = 200_000  # positions (this package's kernels have ~6 000)
 class _FastWrapper(textwrap.TextWrapper):
     """TextWrapper whose ``wrap`` answers text that fits in one line without splitting it into
     chunks (the same result: TextWrapper keeps leading blanks of a first line and drops trailing
-    ones). With any option other than the defaults (Taichi uses the defaults) it is TextWrapper."""
+    ones). Any ``width`` and ``tabsize`` (Taichi uses 80, and 9999 with tabsize 4); with any other
+    option than its default it is TextWrapper."""
 
     def _defaults(self) -> bool:
         return (self.expand_tabs and self.replace_whitespace and self.drop_whitespace
