@@ -1,6 +1,7 @@
 """Interrupted sweeps (issue 7): SIGKILL at random moments, Ctrl-C, resume; no run lost, none duplicated.
 
-A 640-run sweep of the thesis 100 m scene in chunks of 64 runs in a subprocess
+A 1280-run sweep (20 chunks of 64 runs, so that work is left for the Ctrl-C after three kills even
+when each kill lands a chunk or two late) of the thesis 100 m scene in a subprocess
 (``python -m ti_vehsim sweep``). It is killed with SIGKILL three times, each time at a random moment
 after it has stored at least one more chunk (so the kills land in a kernel launch, a chunk write or
 a manifest update), resumed each time, then interrupted with SIGINT (Ctrl-C: exit 130 and the resume
@@ -27,7 +28,7 @@ import ti_vehsim
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS = str(ROOT / "scenes" / "thesis_accel_100m.yaml")
-N_RUNS, CHUNK = 640, 64
+N_RUNS, CHUNK = 1280, 64
 
 
 def _sweep(tmp_path: Path) -> Path:
