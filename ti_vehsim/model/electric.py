@@ -194,25 +194,26 @@ def available(ep: ti.template(), w, full, lim):
 
 
 @ti.func
-def yaw_moment(p: ti.template(), s: ti.template(), steer):
+def yaw_moment(p: ti.template(), vx, yaw_rate, steer):
     """Torque vectoring's yaw moment [N m]: gain x (reference - actual yaw rate), reference from the
-    linear single-track model r = v delta / (L + K v^2), capped at mu g / v; none below 1 m/s."""
+    linear single-track model r = v delta / (L + K v^2), capped at mu g / v; none below 1 m/s (vx,
+    yaw_rate: the car's at the start of the step)."""
     ep = p.electric
-    vx = s.chassis.vx
     mz = 0.0
     if vx > 1.0:
         r_ref = vx * steer / (p.chassis.wheelbase + ep.tv_understeer * vx * vx)
         cap = ep.tv_mu * G / vx
         r_ref = clamp(r_ref, -cap, cap)
-        mz = clamp(ep.tv_gain * (r_ref - s.chassis.yaw_rate), -ep.tv_max_moment, ep.tv_max_moment)
+        mz = clamp(ep.tv_gain * (r_ref - yaw_rate), -ep.tv_max_moment, ep.tv_max_moment)
     return mz
 
 
 @ti.func
-def drive(p: ti.template(), s: ti.template(), throttle, t_brake, omega, steer, w, full, lim, dt):
+def drive(p: ti.template(), s: ti.template(), throttle, t_brake, omega, steer, w, full, lim, vx, yaw_rate, dt):
     """Drive torque at each wheel and the friction brakes' torque (vec4s) for this step; updates the
     accumulator (state of charge, energy counters, terminal power and voltage). w, full, lim: the motors'
-    speeds, full torques and the discharge limit at the start of the step (``motors``)."""
+    speeds, full torques and the discharge limit at the start of the step (``motors``); vx, yaw_rate:
+    the car's at the start of the step."""
     ep = p.electric
     pp = p.powertrain
     driven = pp.driven
@@ -223,7 +224,7 @@ def drive(p: ti.template(), s: ti.template(), throttle, t_brake, omega, steer, w
     if ep.tv_on != 0:
         # a yaw moment M on an axle of track t: wheel forces -M/t (left) and +M/t (right), split between
         # the driven axles; as motor torque, (M / t) R / (G eta)
-        mz = yaw_moment(p, s, steer)
+        mz = yaw_moment(p, vx, yaw_rate, steer)
         n_axles = ti.select(driven[0] > 0.5, 1.0, 0.0) + ti.select(driven[2] > 0.5, 1.0, 0.0)
         t_f = p.chassis.corner_y[0] - p.chassis.corner_y[1]
         t_r = p.chassis.corner_y[2] - p.chassis.corner_y[3]

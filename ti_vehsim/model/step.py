@@ -9,12 +9,13 @@ Order within a step (all forces from the state at the start of the step):
    start's and the end's), so the steering loop carries no delay of O(dt);
 3. contact-patch velocities (with the suspension's toe, roll and bump steer), slips (the lateral slip
    lagged by the relaxation length), tyre forces and camber (``tyre``, ``ride``);
-4. the driver's throttle and brake: sector program, speed plan, traction control and anti-lock
+4. drag and downforce (``aero``), and the planar chassis, second order (``chassis``): neither
+   depends on the pedals;
+5. the driver's throttle and brake: sector program, speed plan, traction control and anti-lock
    (``driver``, ``plan``);
-5. drive torques and the engine's inertia on the differential's carrier (``powertrain``), or the
+6. drive torques and the engine's inertia on the differential's carrier (``powertrain``), or the
    electric motors, regeneration and the accumulator (``electric``), brake torques (``brakes``),
-   rolling resistance (``tyre``), drag and downforce (``aero``);
-6. the planar chassis, second order (``chassis``);
+   rolling resistance (``tyre``);
 7. wheel spin, linearly implicit in the tyre's longitudinal stiffness, then coupled through the
    differential (``wheels``); the change of the tyres' longitudinal force over the step goes back
    to the chassis (the trapezoid rule on that force);
@@ -104,11 +105,23 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         fx_w *= 0.0
         fy_w *= 0.0
 
-    # 4. pedals
+    # 4. drag and downforce (``aero``); the planar chassis, second order (``chassis``): neither depends on
+    # the pedals, so the pedals can look at the slip the wheels will end the step on
     exit_before = driver.exit_value(sec.exit_kind, s, speed, s.clock.t - s.driver.sector_start)
+    drag, df_front, df_rear = aero.loads(p.aero, s.chassis.vx)
+    scrub = tyre.scrub(fy_w, cs_w, sn_w, s.chassis.vx, s.chassis.vy)
+    vx0, yaw_rate0 = s.chassis.vx, s.chassis.yaw_rate
+    fx_b, fy_b = tyre.to_body(fx_w, fy_w, cs_w, sn_w)
+    mass = p.chassis.dry_mass + s.powertrain.fuel
+    fx_tot, fy_tot = 0.0, 0.0
+    if not held:
+        fx_tot, fy_tot = chassis.planar_step(p.chassis, s.chassis, fx_b, fy_b, drag, mass, c_yaw, s_yaw, dt)
+    else:
+        fx_tot, fy_tot = chassis.accelerations(p.chassis, s.chassis, fx_b, fy_b, drag, mass)
+
+    # 5. pedals
     ratio, rpm_w, rpm, full_torque, carrier_inertia, shifting = powertrain.engine(p.powertrain, s.powertrain,
                                                                                   s.wheels.omega, dt)
-    scrub = tyre.scrub(fy_w, cs_w, sn_w, s.chassis.vx, s.chassis.vy)
     electric_on = p.electric.on != 0
     spin = carrier_inertia  # rotating inertia the pedals' feed-forward counts beyond the wheels'
     w_motor = ti.Vector([0.0, 0.0, 0.0, 0.0])
@@ -121,26 +134,16 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
     throttle, brake = driver.pedal_controls(p, s, sec, course, lane, speed, slip_deg, sx, scrub,
                                             ti.Vector([ratio, full_torque, spin]))
 
-    # 5. powertrain, brakes, aero
+    # 6. powertrain, brakes
     t_eng, t_drive = powertrain.drive(p.powertrain, ratio, full_torque, throttle, shifting)
     inertia = ti.Vector([p.wheels.inertia, p.wheels.inertia, p.wheels.inertia, p.wheels.inertia])
     t_brake = brakes.torque(p.brakes, brake)
     if electric_on:  # motors (torque vectoring, power cap), regeneration first, the accumulator
         t_drive, t_brake = electric.drive(p, s, throttle, t_brake, s.wheels.omega, steer, w_motor, full_motor,
-                                          discharge, dt)
+                                          discharge, vx0, yaw_rate0, dt)
         inertia += p.electric.rotor_inertia
     t_friction = (t_brake + p.wheels.bearing_friction
                   + tyre.rolling_resistance(p.tyre, fz, u_w))
-    drag, df_front, df_rear = aero.loads(p.aero, s.chassis.vx)
-
-    # 6. planar chassis
-    fx_b, fy_b = tyre.to_body(fx_w, fy_w, cs_w, sn_w)
-    mass = p.chassis.dry_mass + s.powertrain.fuel
-    fx_tot, fy_tot = 0.0, 0.0
-    if not held:
-        fx_tot, fy_tot = chassis.planar_step(p.chassis, s.chassis, fx_b, fy_b, drag, mass, c_yaw, s_yaw, dt)
-    else:
-        fx_tot, fy_tot = chassis.accelerations(p.chassis, s.chassis, fx_b, fy_b, drag, mass)
 
     # 7. wheel spin, against the ground's motion at the end of the step; then the differential; the
     # tyres' longitudinal force at the end of the step (new slip, secant stiffness) back to the chassis
