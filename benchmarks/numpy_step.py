@@ -4,10 +4,11 @@ instead of a Taichi kernel, and the baseline of ``speedup_vs_numpy`` in ``ti-veh
 It covers what the benchmark scene (``scenes/fs_steady_circle.yaml``) uses, with the kernel's
 equations, parameters (``engine.params.lane_params``) and time step: Magic Formula tyres with
 combined slip, the engine table, gearbox and open differential, brakes, aero, the implicit-midpoint
-ride, the linearly implicit wheel spin, the semi-implicit planar chassis, the path-following driver
-holding a speed with traction control and anti-lock, the checks and the metrics. Trigonometry is
-NumPy's (the kernel's polynomials exist for the kernel's sake). It is held to the kernel within a
-stated tolerance on that scene (``tests/test_bench.py``), not bit for bit, and refuses other scenes.
+ride, the linearly implicit wheel spin, the second-order planar chassis, the path-following driver
+holding a speed with traction control and anti-lock on the end-of-step slip, the checks and the
+metrics. Trigonometry is NumPy's (the kernel's polynomials exist for the kernel's sake). It is held
+to the kernel within a stated tolerance on that scene (``tests/test_bench.py``), not bit for bit,
+and refuses other scenes.
 
 A per-vehicle scalar is an ``(N, 1)`` column and a per-wheel quantity an ``(N, 4)`` array.
 """
@@ -20,7 +21,8 @@ import numpy as np
 
 from ti_vehsim.engine import params as P
 from ti_vehsim.model.codes import SlipLimiter, Status, SteerMode, TyreModel
-from ti_vehsim.model.maths import DEG, RPM, V_LOW, G
+from ti_vehsim.model.driver import LIMITER_BISECTIONS
+from ti_vehsim.model.maths import RPM, V_LOW, G
 from ti_vehsim.model.path import path_arrays
 
 SCENE_NOTE = "a Magic Formula car holding a speed on a closed path (steer: path, speed:), flat road"
@@ -118,7 +120,7 @@ class NumpyBench:
 
         fx0 = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
         fy0 = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
-        return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha / DEG
+        return fx0 * sx / se, fy0 * sy / se, fx0 / se, fy0 / se
 
     def _resistance(self, v):
         p = self.p
@@ -153,6 +155,28 @@ class NumpyBench:
         lin = target - 0.01 * aggression * (slip_deg - max_slip)
         out = np.where(active, np.where(model == SlipLimiter.exponential, expo, lin), target)
         return _clamp(out, 0.0, 1.0)
+
+    def _limited(self, target, model, max_slip, aggression, longitudinal, watched, omega0, per_pedal, u_new, sy):
+        """The pedal p in [0, target] with p = slip_limit(target, slip(p)), slip(p) the worst watched
+        wheel's slip at the end of the step (bisection, as many halvings as the kernel)."""
+        R = self.p.tyre.radius
+
+        def slip(pedal):
+            sl = (omega0 + per_pedal * pedal) * R - u_new
+            sl = np.where(u_new * (u_new + sl) < 0.0, -u_new, sl)
+            sx = sl / np.maximum(np.maximum(np.abs(u_new + sl), np.abs(u_new)), V_LOW)
+            worst = np.where(longitudinal != 0, np.max(np.abs(sx) * watched, axis=1, keepdims=True),
+                             np.max(np.sqrt(sx * sx + sy * sy) * watched, axis=1, keepdims=True))
+            return np.degrees(np.arctan(worst))
+
+        out = _clamp(target, 0.0, 1.0)
+        active = (model != SlipLimiter.off) & (out > 0.0) & (slip(out) > max_slip)
+        lo, hi = np.zeros_like(out), out
+        for _ in range(LIMITER_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            over = mid > self._slip_limit(out, slip(mid), model, max_slip, aggression)
+            lo, hi = np.where(over, lo, mid), np.where(over, mid, hi)
+        return np.where(active, 0.5 * (lo + hi), out)
 
     def _ride(self, contact, zr, zr_dot, f_body, m_sprung, dt):
         cp, rp, rs = self.p.chassis, self.p.ride, self.s.ride
@@ -233,33 +257,14 @@ class NumpyBench:
         wr = s.wheels.omega * tp.radius
         d = np.maximum(np.maximum(np.abs(wr), np.abs(u_w)), V_LOW)
         sx, sy = (wr - u_w) / d, -v_w / d
-        fx_w, fy_w, kx, slip_deg = self._forces(sx, sy, fz)
-        # pedals: speed hold, slip limiters
-        t_in = s.clock.t - s.driver.sector_start
-        throttle_t, brake_t = self._pedals(speed, self.sector.speed + self.sector.ramp * t_in, self.sector.ramp,
-                                           fy_w, cs_w, sn_w)
-        slip_x_deg = np.degrees(np.arctan(np.abs(sx)))
-        tc_watch = np.where(dp.tc_longitudinal != 0, slip_x_deg, slip_deg)
-        abs_watch = np.where(dp.abs_longitudinal != 0, slip_x_deg, slip_deg)
-        throttle = self._slip_limit(throttle_t, np.max(tc_watch * pp.driven, axis=1, keepdims=True), dp.tc_model,
-                                    dp.tc_max_slip, dp.tc_aggression)
-        brake = self._slip_limit(brake_t, np.max(abs_watch, axis=1, keepdims=True), dp.abs_model, dp.abs_max_slip,
-                                 dp.abs_aggression)
-        # powertrain, brakes, aero
-        ratio = self._ratio(s.powertrain.gear)
-        rpm_w = (_sum4(s.wheels.omega * pp.driven) / pp.n_driven) * RPM * ratio
-        shifting = s.powertrain.shift_timer > 0.5 * dt
-        rpm = np.maximum(rpm_w, pp.clutch_rpm)
-        t_eng = np.where((rpm >= pp.rev_limit) | shifting, 0.0, self._table_torque(rpm) * throttle)
-        t_drive = pp.driven * (t_eng * ratio * pp.efficiency / pp.n_driven)
-        carrier = np.where(rpm_w >= pp.clutch_rpm, pp.engine_inertia * ratio * ratio, 0.0)
-        inertia = p.wheels.inertia + np.zeros_like(pp.driven)
-        t_friction = (brake * p.brakes.max_torque + p.wheels.bearing_friction
-                      + tp.radius * fz * (tp.rolling_resistance + tp.rolling_resistance_speed * u_w * u_w))
+        fx_w, fy_w, kx, ky = self._forces(sx, sy, fz)
         ap = p.aero
         drag = ap.drag_factor * cs.vx * np.abs(cs.vx)
         df_f, df_r = ap.downforce_front * cs.vx * cs.vx, ap.downforce_rear * cs.vx * cs.vx
-        # planar chassis
+        t_in = s.clock.t - s.driver.sector_start
+        throttle_t, brake_t = self._pedals(speed, self.sector.speed + self.sector.ramp * t_in, self.sector.ramp,
+                                           fy_w, cs_w, sn_w)
+        # planar chassis (it needs no pedal)
         fx_b, fy_b = fx_w * cs_w - fy_w * sn_w, fx_w * sn_w + fy_w * cs_w
         mass = cp.dry_mass + s.powertrain.fuel
         fx_tot, fy_tot = _sum4(fx_b) - drag, _sum4(fy_b)
@@ -278,10 +283,45 @@ class NumpyBench:
         cs.yaw, cs.yaw_carry = _kahan(cs.yaw, cs.yaw_carry, 2.0 * h)
         cs.distance, cs.distance_carry = _kahan(cs.distance, cs.distance_carry, 0.5 * dt * (
             np.sqrt(vx0 * vx0 + vy0 * vy0) + np.sqrt(cs.vx * cs.vx + cs.vy * cs.vy)))
-        # wheel spin, relative to the ground's motion over the step
-        u_new = wheel_u(cs.vx, cs.vy, cs.yaw_rate, steer)[0]
+        u_new, v_new = wheel_u(cs.vx, cs.vy, cs.yaw_rate, steer_mid)[:2]
+        # powertrain and the wheels' response over the step: g = dt / (I (1 + eps)) per N m, the open
+        # differential's carrier (engine and gearbox inertia) on the mean driven-wheel speed, implicitly
         R, omega = tp.radius, s.wheels.omega
+        ratio = self._ratio(s.powertrain.gear)
+        rpm_w = (_sum4(s.wheels.omega * pp.driven) / pp.n_driven) * RPM * ratio
+        shifting = s.powertrain.shift_timer > 0.5 * dt
+        rpm = np.maximum(rpm_w, pp.clutch_rpm)
+        full_torque = np.where(rpm >= pp.rev_limit, 0.0, self._table_torque(rpm))
+        carrier = np.where(rpm_w >= pp.clutch_rpm, pp.engine_inertia * ratio * ratio, 0.0)
+        inertia = p.wheels.inertia + np.zeros_like(pp.driven)
+        t_rest = p.wheels.bearing_friction + tp.radius * fz * (tp.rolling_resistance
+                                                               + tp.rolling_resistance_speed * u_w * u_w)
         eps = dt * R * R * kx / (d * inertia)
+        g = dt / (inertia * (1.0 + eps))
+        n = pp.n_driven
+        k = carrier / (n * dt)
+
+        def share(delta):  # the driven wheels' change once the carrier's inertia acts on their mean
+            return delta - pp.driven * (g * (k * _sum4(delta * pp.driven) / n / (1.0 + k * _sum4(g * pp.driven) / n)))
+
+        # traction control and anti-lock on the slip the step ends on: the wheels' speeds with no pedal
+        # and what full throttle and full brake add
+        w_old = _sum4(omega * pp.driven) / n
+        du = (u_new - u_w) / R
+        free0 = omega + du + g * (-R * fx_w - np.where(omega > 0.0, 1.0, -1.0) * t_rest - inertia * du / dt)
+        omega0 = np.where(carrier > 0.0, w_old + share(free0 - w_old), free0)
+        per_th = g * np.where(shifting, 0.0, pp.driven * (full_torque * ratio * pp.efficiency / n))
+        per_th = np.where(carrier > 0.0, share(per_th), per_th)
+        per_br = -np.where(omega >= 0.0, 1.0, -1.0) * g * p.brakes.max_torque
+        per_br = np.where(carrier > 0.0, share(per_br), per_br)
+        throttle = self._limited(throttle_t, dp.tc_model, dp.tc_max_slip, dp.tc_aggression, dp.tc_longitudinal,
+                                 pp.driven, omega0 + per_br * _clamp(brake_t, 0.0, 1.0), per_th, u_new, sy)
+        brake = self._limited(brake_t, dp.abs_model, dp.abs_max_slip, dp.abs_aggression, dp.abs_longitudinal,
+                              np.ones_like(pp.driven), omega0 + per_th * throttle, per_br, u_new, sy)
+        t_eng = np.where((rpm >= pp.rev_limit) | shifting, 0.0, self._table_torque(rpm) * throttle)
+        t_drive = pp.driven * (t_eng * ratio * pp.efficiency / pp.n_driven)
+        t_friction = brake * p.brakes.max_torque + t_rest
+        # wheel spin, relative to the ground's motion over the step
         f_free = R * (t_drive - R * fx_w) / inertia
         dsl = dt * R * t_friction / inertia
         sl, du = omega * R - u_w, u_new - u_w
@@ -292,20 +332,18 @@ class NumpyBench:
         away = (u_new + sl + (dt * f_free - sgn0 * dsl - du) / (1.0 + eps)) / R
         stopped = np.where(dt * np.abs(f_free) > dsl, np.where(away * sgn0 <= 0.0, 0.0, away), 0.0)
         free = np.where(omega != 0.0, rolling, stopped)
-        # the open differential: the carrier's inertia (engine and gearbox) reacts on the mean
-        # driven-wheel speed, solved implicitly with each wheel's response g
-        g = dt / (inertia * (1.0 + eps))
-        n = pp.n_driven
-        k = carrier / (n * dt)
-        tau = -k * (_sum4(free * pp.driven) / n - _sum4(omega * pp.driven) / n) / (1.0 + k * _sum4(g * pp.driven) / n)
-        moved = free + pp.driven * (g * tau)
+        moved = w_old + share(free - w_old)
         omega = np.where(carrier > 0.0, np.where(moved * omega < 0.0, 0.0, moved), free)
-        # the tyres' longitudinal force at the end of the step back to the chassis (trapezoid)
+        # the tyres' forces at the end of the step back to the chassis (trapezoid), linearly implicit
         d_new = np.maximum(np.maximum(np.abs(omega * R), np.abs(u_new)), V_LOW)
-        dfx = kx * ((omega * R - u_new) / d_new - sx)
-        h = 0.5 * dt / mass
-        cs.vx = cs.vx + h * _sum4(dfx * cs_w) / (1.0 + h * _sum4(kx / d_new * cs_w * cs_w))
-        cs.vy = cs.vy + h * _sum4(dfx * sn_w) / (1.0 + h * _sum4(kx / d_new * sn_w * sn_w))
+        dfx, dfy = kx * ((omega * R - u_new) / d_new - sx), ky * (-v_new / d_new - sy)
+        kxu, kyv = kx / d_new, ky / d_new
+        dfx_b, dfy_b = dfx * cs_w - dfy * sn_w, dfx * sn_w + dfy * cs_w
+        h, hz = 0.5 * dt / mass, 0.5 * dt / cp.yaw_inertia
+        dmz = _sum4(cp.corner_x * dfy_b - cp.corner_y * dfx_b)
+        cs.vx = cs.vx + h * _sum4(dfx_b) / (1.0 + h * _sum4(kxu * cs_w * cs_w + kyv * sn_w * sn_w))
+        cs.vy = cs.vy + h * _sum4(dfy_b) / (1.0 + h * _sum4(kxu * sn_w * sn_w + kyv * cs_w * cs_w))
+        cs.yaw_rate = cs.yaw_rate + hz * dmz / (1.0 + hz * _sum4(kyv * cp.corner_x ** 2 + kxu * cp.corner_y ** 2))
         # ride
         m_sprung = cp.sprung_mass + s.powertrain.fuel
         share = m_sprung / mass

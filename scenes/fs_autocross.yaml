@@ -3,7 +3,7 @@ description: >
   Formula Student autocross: open sprint (about 0.86 km): slaloms, hairpins, chicanes and sweepers; standing start, one run. The driver follows the centreline by pure pursuit, at the speed
   of its own quasi-steady speed plan for this car, with traction control and anti-lock.
 vehicle: vehicles/fs_car.yaml
-dt: 0.0025
+dt: 0.005
 track: tracks/autocross.yaml
 manoeuvre:
   initial_speed: 0.0

@@ -3,7 +3,7 @@ description: >
   Formula Student endurance: 22 laps of a 0.93 km closed circuit (about 20.4 km, the FS endurance distance) from a standing start, fuel burning off as it goes. The driver follows the centreline by pure pursuit, at the speed
   of its own quasi-steady speed plan for this car, with traction control and anti-lock.
 vehicle: vehicles/fs_car.yaml
-dt: 0.002
+dt: 0.004
 track: tracks/endurance.yaml
 manoeuvre:
   initial_speed: 0.0

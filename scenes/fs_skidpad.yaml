@@ -3,7 +3,7 @@ description: >
   Formula Student skidpad: the rules' figure of eight: entry, two right laps, two left laps, exit; the score is the mean of the second right and second left lap. The driver follows the centreline by pure pursuit, at the speed
   of its own quasi-steady speed plan for this car, with traction control and anti-lock.
 vehicle: vehicles/fs_car.yaml
-dt: 0.005
+dt: 0.01
 track: tracks/skidpad.yaml
 manoeuvre:
   initial_speed: 0.0

@@ -5,7 +5,7 @@ description: >
   y = -5 m (turns hold a yaw limit of 30 deg / 15 deg), return to the x-axis, accelerate to
   x = 1500 m and brake until the speed is below 1 m/s.
 vehicle: vehicles/thesis_car.yaml
-dt: 0.004
+dt: 0.003
 road: {profile: flat}
 manoeuvre:
   initial_speed: 5.0

@@ -19,20 +19,22 @@ A = ti.types.ndarray()
 
 
 @ti.kernel
-def _relax_steps(steady: A, u: A, length: ti.f64, dt: ti.f64, n: ti.i32, out: A):
+def _relax_steps(steady: A, ramp: A, u: A, length: ti.f64, dt: ti.f64, n: ti.i32, out: A):
     ti.loop_config(serialize=True)
     for _ in range(1):
         lagged = ti.Vector([0.0, 0.0, 0.0, 0.0])
         for k in range(n):
-            lagged = tyre.relax(lagged, vec4(steady, 0), vec4(u, 0), length, dt)
+            start = vec4(steady, 0) + vec4(ramp, 0) * (k * dt)
+            lagged, _share = tyre.relax(lagged, start, start + vec4(ramp, 0) * dt, vec4(u, 0), length, dt)
             store4(out, k, lagged)
 
 
-def response(steady, u, length, dt, n):
+def response(steady, u, length, dt, n, ramp=0.0):
+    """The lagged slip after each of n steps for a kinematic slip ``steady + ramp t``."""
     ensure_init("cpu", "f64")
     out = np.zeros((n, 4))
-    _relax_steps(np.ascontiguousarray(np.reshape(np.asarray(steady, float), (1, 4))),
-                 np.ascontiguousarray(np.reshape(np.asarray(u, float), (1, 4))), length, dt, n, out)
+    row = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (4,)).reshape(1, 4))  # noqa: E731
+    _relax_steps(row(steady), row(ramp), row(u), length, dt, n, out)
     return out
 
 
@@ -55,18 +57,40 @@ def test_a_step_in_slip_follows_the_first_order_response_at_any_dt():
     np.testing.assert_array_equal(response(steady, np.zeros(4), sigma, 1e-3, 5), 0.0)
 
 
+def test_a_ramp_in_slip_follows_its_exact_response_at_any_dt():
+    """A slip growing at c per second from zero: c (t - tau (1 - exp(-t / tau))), tau = sigma / |V|, at
+    fine and coarse steps and down to walking pace (where the series stands in for 1 - exp(-x))."""
+    c = np.array([0.5, -0.3, 1.0, 0.2])
+    u = np.array([15.0, 2.0, 0.05, -20.0])
+    sigma = 0.25
+    for dt in (1e-3, 7e-3, 0.02):
+        n = int(0.2 / dt)
+        got = response(0.0, u, sigma, dt, n, ramp=c)
+        t = dt * np.arange(1, n + 1)[:, None]
+        tau = sigma / np.abs(u)
+        np.testing.assert_allclose(got, c * (t - tau * (1.0 - np.exp(-t / tau))), rtol=1e-9, atol=1e-12)
+
+
 def test_relaxation_through_the_car_follows_the_single_track_model_with_lag():
-    """ISO 7401 step steer at 15 m/s. A 0.1 mm relaxation length drives as today's instant tyre. A
-    0.3 m one (20 ms at 15 m/s) delays the start of the yaw response and brings an overshoot, as the
-    linear single-track model with lagged slip angles does (and the instant model does not); the
-    steady yaw rate is unchanged."""
+    """ISO 7401 step steer at 15 m/s. A 0.1 mm relaxation length drives as the instant tyre: the two
+    differ only at second order in dt (the lagged tyre's force is its slip's at the step's start, the
+    instant one's at the wheel angle of the middle of the step), a quarter when dt halves. A 0.3 m one
+    (20 ms at 15 m/s) delays the start of the yaw response and brings an overshoot, as the linear
+    single-track model with lagged slip angles does (and the instant model does not); the steady yaw
+    rate is unchanged."""
     key = "vehicle.tyre.relaxation_length"
     base = {"vehicle.aero.cl_area": 0.0, "vehicle.mass.fuel": 0.0, "trace_hz": 1000.0, "dt": 0.001}  # 1 ms samples
-    sets = [base, {**base, key: 1e-4}, {**base, key: 0.3}]
-    instant, tiny, lagged = simulate(SCENES / "fs_step_steer.yaml", sets, fp="f64")
-    for c in ("yaw_rate", "vy", "fy_fl", "fy_rr"):
+    fine = {**base, "dt": 0.0005}
+    sets = [base, {**base, key: 1e-4}, {**base, key: 0.3}, fine, {**fine, key: 1e-4}]
+    instant, tiny, lagged, instant_fine, tiny_fine = simulate(SCENES / "fs_step_steer.yaml", sets, fp="f64")
+    for c in ("yaw_rate", "vy"):
         a, b = instant.trace[c].to_numpy(), tiny.trace[c].to_numpy()
-        assert np.abs(a - b).max() < 2e-3 * np.abs(a).max(), c
+        gap = np.abs(a - b).max()
+        assert gap < 1e-2 * np.abs(a).max(), c
+        assert np.abs(instant_fine.trace[c].to_numpy() - tiny_fine.trace[c].to_numpy()).max() < gap / 3.0, c
+    for c in ("fy_fl", "fy_rr"):  # the same forces once the steering has settled
+        a, b = instant.trace[c].to_numpy()[-500:], tiny.trace[c].to_numpy()[-500:]
+        assert np.abs(a - b).max() < 1e-3 * np.abs(a).max(), c
     v = load_scene(SCENES / "fs_step_steer.yaml", sets[2]).vehicle
     tr = lagged.trace
     at, over, r_ss = yaw_response(tr["t"].to_numpy(), tr["yaw_rate"].to_numpy())

@@ -16,13 +16,13 @@ A = ti.types.ndarray()
 
 
 @ti.kernel
-def _tyre_forces(tp: ti.template(), sx: A, sy: A, fz: A, fx: A, fy: A, kx: A, deg: A):
+def _tyre_forces(tp: ti.template(), sx: A, sy: A, fz: A, fx: A, fy: A, kx: A, ky: A):
     for i in range(sx.shape[0]):
         a, b, c, d = tyre.forces(tp[None], vec4(sx, i), vec4(sy, i), vec4(fz, i))
         store4(fx, i, a)
         store4(fy, i, b)
         store4(kx, i, c)
-        store4(deg, i, d)
+        store4(ky, i, d)
 
 
 def forces(tp, sx, sy, fz):
@@ -51,9 +51,9 @@ def test_magic_formula_cornering_stiffness_and_peak():
     _, fy, _, _ = forces(tp, np.zeros(3), small, np.full(3, fz))
     np.testing.assert_allclose(fy / small, g["b_y"] * g["c_y"] * D, rtol=2e-3)
     sweep = np.linspace(0.0, 0.6, 6001)
-    _, fy, _, deg = forces(tp, np.zeros_like(sweep), sweep, np.full_like(sweep, fz))
+    _, fy, _, ky = forces(tp, np.zeros_like(sweep), sweep, np.full_like(sweep, fz))
     assert fy.max() == pytest.approx(D, rel=1e-5)
-    np.testing.assert_allclose(deg, np.degrees(np.arctan(np.maximum(sweep, 1e-4))), rtol=1e-12)
+    np.testing.assert_allclose(ky[1:] * sweep[1:], fy[1:], rtol=1e-12)  # the secant: force over slip
     # longitudinal: the same in the slip ratio
     Dx = g["mu_x"] * _mf_scale(g, fz)
     fx, _, kx, _ = forces(tp, small, np.zeros(3), np.full(3, fz))

@@ -5,8 +5,9 @@ geometry and static loads every other subsystem starts from.
 
 integrated to second order with one evaluation of the tyre forces a step (``planar_step``): the
 body-frame rotation terms (r vy, -r vx) by the implicit midpoint rule with the mean of the old and new
-yaw rates (a Cayley rotation: exact in speed), the longitudinal tyre forces as the mean of those at
-the start and the end of the step (``end_of_step_forces``), positions, heading and distance by the
+yaw rates (a Cayley rotation: exact in speed), the tyre forces as the mean of those at the start and
+the end of the step (``end_of_step_forces``: the end's from the new slips and the tyre's secant
+stiffnesses), positions, heading and distance by the
 trapezoid rule (the mean body velocity turned through the heading of the middle of the step);
 m = dry mass + fuel.
 """
@@ -160,16 +161,20 @@ def planar_step(cp: ti.template(), cs: ti.template(), fx_body, fy_body, drag, ma
 
 
 @ti.func
-def end_of_step_forces(cs: ti.template(), dfx_w, stiffness, cs_w, sn_w, mass, dt):
-    """Second half of the trapezoid on the longitudinal tyre forces: ``dfx_w`` (vec4) is how much each
-    tyre's longitudinal force changed over the step (the wheels' new slip times the tyre's secant
-    stiffness); half of it, turned into the body frame, acts on the velocity over the step. Linearly
-    implicit in that velocity change (``stiffness``: dFx/du of each tyre, N s/m), as the change itself
-    lowers the slip: with stiff tyres at walking pace an explicit half step would overshoot and can hold
-    the car still."""
+def end_of_step_forces(cp: ti.template(), cs: ti.template(), dfx_w, dfy_w, kx_u, ky_v, cs_w, sn_w, mass, dt):
+    """Second half of the trapezoid on the tyre forces: ``dfx_w``, ``dfy_w`` (vec4, wheel frame) are how
+    much each tyre's longitudinal and lateral force changed over the step (the new slips times the
+    tyre's secant stiffnesses); half of each, turned into the body frame, acts on the velocities and the
+    yaw rate over the step. Linearly implicit in those changes, one axis at a time (``kx_u``, ``ky_v``:
+    each tyre's dFx/du and dFy/dv, N s/m), as the change itself lowers the slip: with stiff tyres at
+    walking pace an explicit half step would overshoot and can hold the car still."""
     h = 0.5 * dt / mass
-    cs.vx += h * (dfx_w * cs_w).sum() / (1.0 + h * (stiffness * cs_w * cs_w).sum())
-    cs.vy += h * (dfx_w * sn_w).sum() / (1.0 + h * (stiffness * sn_w * sn_w).sum())
+    hz = 0.5 * dt / cp.yaw_inertia
+    dfx_b, dfy_b = dfx_w * cs_w - dfy_w * sn_w, dfx_w * sn_w + dfy_w * cs_w
+    dmz = (cp.corner_x * dfy_b - cp.corner_y * dfx_b).sum()
+    cs.vx += h * dfx_b.sum() / (1.0 + h * (kx_u * cs_w * cs_w + ky_v * sn_w * sn_w).sum())
+    cs.vy += h * dfy_b.sum() / (1.0 + h * (kx_u * sn_w * sn_w + ky_v * cs_w * cs_w).sum())
+    cs.yaw_rate += hz * dmz / (1.0 + hz * (ky_v * cp.corner_x * cp.corner_x + kx_u * cp.corner_y * cp.corner_y).sum())
 
 
 @ti.func

@@ -7,7 +7,8 @@ path's speed plan, with feed-forward of the target's acceleration) and when the 
 its rate; the drift rate is yaw rate minus course rate (normal acceleration / speed), through a
 first-order lag of ``reaction_time``. Steering is rate- and angle-limited. Traction control and
 anti-lock then cut throttle/brake when the worst (driven) wheel's equivalent slip angle passes its
-limit, exponentially or linearly, as in the thesis's appendix 1.6.
+limit, exponentially or linearly, as in the thesis's appendix 1.6, watching the slip the step ends on
+(``limited_pedal``).
 """
 
 import numpy as np
@@ -16,10 +17,11 @@ import taichi as ti
 from . import plan, powertrain
 from .codes import ExitKind, SlipLimiter, Status, SteerMode, code
 from .declare import Group, channel, integer, real
-from .maths import DEG, TO_DEG, atan, atan2, clamp, sincos, wrap_angle
+from .maths import DEG, TO_DEG, V_LOW, atan, atan2, clamp, sincos, wrap_angle
 from .path import finish_station, point, stations_ahead
 
 N_SECTORS = 32  # sectors a manoeuvre may have (the schema's limit)
+LIMITER_BISECTIONS = 20  # the limited pedal to 1e-6 of its target
 
 PARAMS = Group("driver", [
     integer("tc_model", "-", "traction control: SlipLimiter exponential, linear or off"),
@@ -128,6 +130,44 @@ def slip_limit(target, slip_deg, model, max_slip_deg, aggression):
         else:
             out = target - 0.01 * aggression * (slip_deg - max_slip_deg)
     return clamp(out, 0.0, 1.0)
+
+
+@ti.func
+def end_slip_deg(pedal, omega0, per_pedal, radius, u_new, slip_y, watched, longitudinal):
+    """The equivalent slip angle [deg] of the worst watched wheel at the end of the step under ``pedal``:
+    its speed ``omega0 + per_pedal x pedal`` (a wheel stops rather than turn backwards) against the
+    ground speed ``u_new``; its longitudinal slip, or that combined with the lateral slip ``slip_y``."""
+    sl = (omega0 + per_pedal * pedal) * radius - u_new
+    sl = ti.select(u_new * (u_new + sl) < 0.0, -u_new, sl)
+    sx = sl / ti.max(ti.max(ti.abs(u_new + sl), ti.abs(u_new)), V_LOW)
+    worst = (ti.abs(sx) * watched).max()
+    if longitudinal == 0:
+        worst = (ti.sqrt(sx * sx + slip_y * slip_y) * watched).max()
+    return atan(worst) * TO_DEG
+
+
+@ti.func
+def limited_pedal(target, model, max_slip_deg, aggression, longitudinal, watched, omega0, per_pedal, radius,
+                  u_new, slip_y):
+    """A slip limiter that watches the slip the step ends on: the pedal p in [0, target] with
+    ``p = slip_limit(target, slip(p))`` (``end_slip_deg``), found by bisection. Against the slip at the
+    start of the step this takes the step's delay out of the loop: the wheels settle within a few
+    milliseconds, and a limiter one step behind them hunts and holds a slip that depends on dt. The
+    same limiter as ``slip_limit`` as dt -> 0."""
+    out = clamp(target, 0.0, 1.0)
+    if model != SlipLimiter.off and out > 0.0:
+        if end_slip_deg(out, omega0, per_pedal, radius, u_new, slip_y, watched, longitudinal) > max_slip_deg:
+            lo = 0.0
+            hi = out
+            for _ in range(LIMITER_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                slip = end_slip_deg(mid, omega0, per_pedal, radius, u_new, slip_y, watched, longitudinal)
+                if mid > slip_limit(out, slip, model, max_slip_deg, aggression):
+                    hi = mid
+                else:
+                    lo = mid
+            out = 0.5 * (lo + hi)
+    return out
 
 
 @ti.func
@@ -291,11 +331,13 @@ def steering(p: ti.template(), s: ti.template(), sec: ti.template(), path: ti.te
 
 @ti.func
 def pedal_controls(p: ti.template(), s: ti.template(), sec: ti.template(), path: ti.template(), lane, speed,
-                   slip_deg, slip_x, scrub, eng: ti.template()):
-    """Throttle and brake for this step from the state at its start (slip_deg: each wheel's
-    equivalent slip angle atan(slip) of its combined slip, in degrees, slip_x: its longitudinal slip;
-    traction control and anti-lock watch one or the other; scrub: the tyres' lateral forces' drag;
-    eng: (ratio, full-throttle torque, carrier inertia) of the engine now)."""
+                   omega0, per_throttle, per_brake, u_new, slip_y, scrub, eng: ti.template()):
+    """Throttle and brake for this step (the speed plan and the feed-forward from the state at its
+    start; scrub: the tyres' lateral forces' drag; eng: (ratio, full-throttle torque, carrier inertia)
+    of the engine now). Traction control watches the driven wheels, anti-lock all four, at the end of the
+    step (vec4s: ``omega0`` the speed each wheel ends the step on with no pedal, ``per_throttle`` and
+    ``per_brake`` how much full throttle and full brake move it, ``u_new`` its ground speed at the
+    end of the step, ``slip_y`` its lateral slip)."""
     dp = p.driver
     t_in = s.clock.t - s.driver.sector_start
     v_plan = 0.0
@@ -306,15 +348,13 @@ def pedal_controls(p: ti.template(), s: ti.template(), sec: ti.template(), path:
         turn = ti.select(path.curvature[s.path.index] >= 0.0, 1.0, -1.0)
         v_plan -= dp.wide_line_lift * ti.max(-s.path.lateral_error * turn, 0.0)
     throttle_t, brake_t = sector_pedals(sec, p, s, speed, t_in, v_plan, a_plan, scrub, eng)
-    # the worst (driven) wheel: atan is monotonic, so one scalar atan of the largest longitudinal slip
-    tc_slip = (slip_deg * p.powertrain.driven).max()
-    abs_slip = ti.max(ti.max(slip_deg[0], slip_deg[1]), ti.max(slip_deg[2], slip_deg[3]))
-    if dp.tc_longitudinal != 0:
-        tc_slip = atan((ti.abs(slip_x) * p.powertrain.driven).max()) * TO_DEG
-    if dp.abs_longitudinal != 0:
-        abs_slip = atan(ti.abs(slip_x).max()) * TO_DEG
-    throttle = slip_limit(throttle_t, tc_slip, dp.tc_model, dp.tc_max_slip, dp.tc_aggression)
-    brake = slip_limit(brake_t, abs_slip, dp.abs_model, dp.abs_max_slip, dp.abs_aggression)
+    # traction control with the brake at its target, then anti-lock with the limited throttle
+    throttle = limited_pedal(throttle_t, dp.tc_model, dp.tc_max_slip, dp.tc_aggression, dp.tc_longitudinal,
+                             p.powertrain.driven, omega0 + per_brake * clamp(brake_t, 0.0, 1.0), per_throttle,
+                             p.tyre.radius, u_new, slip_y)
+    brake = limited_pedal(brake_t, dp.abs_model, dp.abs_max_slip, dp.abs_aggression, dp.abs_longitudinal,
+                          ti.Vector([1.0, 1.0, 1.0, 1.0]), omega0 + per_throttle * throttle, per_brake,
+                          p.tyre.radius, u_new, slip_y)
     if p.run.hold_still != 0:
         throttle = 0.0
         brake = 1.0

@@ -8,7 +8,7 @@ Order within a step (all forces from the state at the start of the step):
    state; the tyres see the angle of the middle of the step (extrapolated half a step from the
    start's and the end's), so the steering loop carries no delay of O(dt);
 3. contact-patch velocities (with the suspension's toe, roll and bump steer), slips (the lateral slip
-   lagged by the relaxation length), tyre forces and camber (``tyre``, ``ride``);
+   lagged by the relaxation length: its state), tyre forces and camber (``tyre``, ``ride``);
 4. drag and downforce (``aero``), and the planar chassis, second order (``chassis``): neither
    depends on the pedals;
 5. the driver's throttle and brake: sector program, speed plan, traction control and anti-lock
@@ -17,8 +17,8 @@ Order within a step (all forces from the state at the start of the step):
    electric motors, regeneration and the accumulator (``electric``), brake torques (``brakes``),
    rolling resistance (``tyre``);
 7. wheel spin, linearly implicit in the tyre's longitudinal stiffness, then coupled through the
-   differential (``wheels``); the change of the tyres' longitudinal force over the step goes back
-   to the chassis (the trapezoid rule on that force);
+   differential (``wheels``); the change of the tyres' forces over the step (the new slips) goes back
+   to the chassis (the trapezoid rule on them);
 8. the road under each wheel at the end of the step, and the ride, implicit midpoint (``ride``),
    driven by the road's mid-step height and its mean rate over the step, with the suspension links'
    forces (roll centres, anti-dive and anti-squat) and the anti-roll bars;
@@ -95,10 +95,15 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
     u_w, v_w, cs_w, sn_w = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
                                                    steer_mid, geo_steer, p.ride.steer_geometry)
     sx, sy = tyre.slips(u_w, v_w, s.wheels.omega, p.tyre.radius)
-    if p.tyre.relaxation_length > 0.0:  # a runtime switch: an instant tyre pays nothing
-        sy = tyre.relax(s.tyre.slip_y, sy, u_w, p.tyre.relaxation_length, dt)
-        s.tyre.slip_y = sy
-    fx_w, fy_w, kx, slip_deg = tyre.forces(p.tyre, sx, sy, fz)
+    relaxing = p.tyre.relaxation_length > 0.0  # a runtime switch: an instant tyre pays nothing
+    sy_start = sy
+    if relaxing:  # the lagged slip (a state) makes the force; the kinematic one drives it (at the start: the
+        # wheel angle half a step before steer_mid)
+        _u0, v0, _c0, _s0 = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
+                                                  steer, geo_steer, p.ride.steer_geometry)
+        sy_start = -v0 / tyre.slip_speed(s.wheels.omega, u_w, p.tyre.radius)
+        sy = s.tyre.slip_y
+    fx_w, fy_w, kx, ky = tyre.forces(p.tyre, sx, sy, fz)
     if p.tyre.camber_stiffness > 0.0 or p.tyre.camber_grip_loss > 0.0:  # runtime: no camber, no cost
         fy_w = tyre.camber(p.tyre, fy_w, fz, ride.inclination(p.chassis, p.ride, s.ride))
     if held:
@@ -131,33 +136,61 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         w_motor, full_motor, discharge = electric.motors(p, s, s.wheels.omega)
         full_torque = electric.available(p.electric, w_motor, full_motor, discharge)
         spin += p.electric.rotor_inertia.sum()
-    throttle, brake = driver.pedal_controls(p, s, sec, course, lane, speed, slip_deg, sx, scrub,
-                                            ti.Vector([ratio, full_torque, spin]))
+    # the slip each wheel ends the step on with no pedal, and what full throttle and full brake add to it
+    # (the powertrain's torque per unit throttle, the brakes' per unit pedal, as the feed-forward sees them)
+    u_new, v_new, _c, _s = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
+                                                 steer_mid, geo_steer, p.ride.steer_geometry)
+    inertia = ti.Vector([p.wheels.inertia, p.wheels.inertia, p.wheels.inertia, p.wheels.inertia])
+    if electric_on:
+        inertia += p.electric.rotor_inertia
+    t_rest = p.wheels.bearing_friction + tyre.rolling_resistance(p.tyre, fz, u_w)
+    g = wheels.gain(s.wheels.omega, u_w, kx, inertia, p.tyre.radius, dt)
+    _t, drive_full = powertrain.drive(p.powertrain, ratio, full_torque, 1.0, shifting)
+    sgn = ti.select(s.wheels.omega >= 0.0, 1.0, -1.0)
+    pt = p.powertrain
+    throttle, brake = driver.pedal_controls(
+        p, s, sec, course, lane, speed,
+        wheels.coast_speeds(p.wheels, s.wheels.omega, u_w, u_new, fx_w, t_rest, inertia, p.tyre.radius, g,
+                            pt.driven, pt.n_driven, carrier_inertia, dt),
+        wheels.pedal_response(g * drive_full, g, pt.driven, pt.n_driven, carrier_inertia, dt),
+        wheels.pedal_response(-sgn * g * brakes.torque(p.brakes, 1.0), g, pt.driven, pt.n_driven, carrier_inertia,
+                              dt),
+        u_new, sy, scrub, ti.Vector([ratio, full_torque, spin]))
 
     # 6. powertrain, brakes
     t_eng, t_drive = powertrain.drive(p.powertrain, ratio, full_torque, throttle, shifting)
-    inertia = ti.Vector([p.wheels.inertia, p.wheels.inertia, p.wheels.inertia, p.wheels.inertia])
     t_brake = brakes.torque(p.brakes, brake)
     if electric_on:  # motors (torque vectoring, power cap), regeneration first, the accumulator
         t_drive, t_brake = electric.drive(p, s, throttle, t_brake, s.wheels.omega, steer, w_motor, full_motor,
                                           discharge, vx0, yaw_rate0, dt)
-        inertia += p.electric.rotor_inertia
-    t_friction = (t_brake + p.wheels.bearing_friction
-                  + tyre.rolling_resistance(p.tyre, fz, u_w))
+    t_friction = t_brake + t_rest
 
     # 7. wheel spin, against the ground's motion at the end of the step; then the differential; the
-    # tyres' longitudinal force at the end of the step (new slip, secant stiffness) back to the chassis
+    # tyres' forces at the end of the step (new slips, secant stiffnesses) back to the chassis
     omega = s.wheels.omega
     if not held:
-        u_new, _v, _c, _s = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, steer,
-                                                  geo_steer, p.ride.steer_geometry)
         free = wheels.spin_step(omega, u_w, u_new, kx, fx_w, t_drive, t_friction, inertia, p.tyre.radius, dt)
-        g = wheels.gain(omega, u_w, kx, inertia, p.tyre.radius, dt)
         omega = wheels.couple(p.wheels, free, omega, g, p.powertrain.driven, p.powertrain.n_driven,
                               carrier_inertia, p.powertrain.differential, t_drive.dot(p.powertrain.driven), dt)
         d_new = tyre.slip_speed(omega, u_new, p.tyre.radius)
-        chassis.end_of_step_forces(s.chassis, kx * ((omega * p.tyre.radius - u_new) / d_new - sx), kx / d_new,
-                                   cs_w, sn_w, mass, dt)
+        sy_end = -v_new / d_new
+        ky_v = ky / d_new
+        u_mean = 0.5 * (ti.abs(u_w) + ti.abs(u_new))
+        share = 0.0 * sy
+        steer_end = 0.0
+        if relaxing:  # the lagged slip at the end: relaxed over the step towards the kinematic slip, which
+            # goes from the start's to the end's (wheel angles half a step either side of steer_mid)
+            steer_end = clamp(steer_mid + (steer_mid - steer), -p.driver.max_steer, p.driver.max_steer)
+            _u1, v1, _c1, _s1 = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
+                                                      steer_end, geo_steer, p.ride.steer_geometry)
+            sy_end, share = tyre.relax(sy, sy_start, -v1 / d_new, u_mean, p.tyre.relaxation_length, dt)
+            ky_v *= share
+        chassis.end_of_step_forces(p.chassis, s.chassis, kx * ((omega * p.tyre.radius - u_new) / d_new - sx),
+                                   ky * (sy_end - sy), kx / d_new, ky_v, cs_w, sn_w, mass, dt)
+        if relaxing:  # the lag carried to the next step: relaxed towards the corrected end's slip
+            _u, v_end, _c, _s = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
+                                                      steer_end, geo_steer, p.ride.steer_geometry)
+            s.tyre.slip_y, share = tyre.relax(sy, sy_start, -v_end / d_new, u_mean, p.tyre.relaxation_length, dt)
     else:
         omega *= 0.0
 

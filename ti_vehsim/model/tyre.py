@@ -19,7 +19,7 @@ Rolling resistance: a moment ``R Fz (c0 + c2 u^2)`` about the axle.
 Relaxation (optional, ``relaxation_length`` > 0): the lateral slip the force model sees follows the
 kinematic one with a first-order lag in distance rolled, ``d sigma_y/dt = (|u| / L)(sigma_y,ss -
 sigma_y)`` (Pacejka, *Tyre and Vehicle Dynamics*, ch. 7, the single-contact-point transient model),
-integrated exactly for the slip held over the step (``relax``).
+integrated exactly for the kinematic slip going linearly from the step's start to its end (``relax``).
 
 Camber (optional, ``camber_stiffness`` or ``camber_grip_loss`` > 0): a wheel inclined by gamma to the
 road pushes towards the side its top leans to, ``Fy += k_gamma Fz gamma`` (the Magic Formula's
@@ -155,12 +155,19 @@ def slips(u, v, omega, radius):
 
 
 @ti.func
-def relax(lagged, steady, u, length, dt):
-    """The lagged lateral slip after dt (vec4): ``d sigma/dt = (|u| / length)(steady - sigma)`` solved
-    exactly with ``steady`` held over the step, ``sigma + (steady - sigma)(1 - exp(-|u| dt / length))``.
-    The factor lies in [0, 1): stable, without overshoot, at any dt and speed; a step in slip at
-    constant speed gives ``1 - exp(-V t / length)`` at every step whatever dt."""
-    return steady + (lagged - steady) * ti.exp(-ti.abs(u) * (dt / length))
+def relax(lagged, start, end, u, length, dt):
+    """The lagged lateral slip after dt (vec4), and how much it moves per unit of ``end``:
+    ``d sigma/dt = (|u| / length)(steady - sigma)`` solved exactly with the steady slip going linearly
+    from ``start`` to ``end`` over the step, x = |u| dt / length:
+    ``sigma_1 = end + (sigma - start) exp(-x) - (end - start)(1 - exp(-x)) / x``.
+    Stable, without overshoot, at any dt and speed; a step in slip at constant speed gives
+    ``1 - exp(-V t / length)`` at every step whatever dt, and a ramp its exact response too."""
+    x = ti.abs(u) * (dt / length)
+    e = ti.exp(-x)
+    # (1 - e^-x) / x, by its series where the difference would cancel
+    frac = ti.select(x < 1e-2, 1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x / 120.0))),
+                     (1.0 - e) / ti.max(x, 1e-2))
+    return end + (lagged - start) * e - (end - start) * frac, 1.0 - frac
 
 
 @ti.func
@@ -193,14 +200,14 @@ def magic(x, b, c, d, e):
 
 @ti.func
 def forces(tp: ti.template(), sx, sy, fz):
-    """Wheel-frame forces (vec4 fx, vec4 fy), the longitudinal secant stiffness dFx/dsigma_x (vec4) and
-    the equivalent slip angle atan(|sigma|) in degrees (vec4), which the slip limiters watch.
+    """Wheel-frame forces (vec4 fx, vec4 fy) and the secant stiffnesses dFx/dsigma_x and dFy/dsigma_y
+    (vec4 each: the force over the slip, at the combined slip).
 
     The four wheels are evaluated as vectors, branch-free (the tyre model is one switch per vehicle).
     Below sigma = 1e-4 the curves are linear to within 1e-8: their secant is used there, so the force
     direction stays defined at zero slip and one evaluation serves force and stiffness."""
     se = ti.max(ti.sqrt(sx * sx + sy * sy), 1e-4)
-    alpha = atan(se)  # both models need it, and so do the slip limiters
+    alpha = atan(se)  # both models need it
     fx0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     fy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     if tp.model == TyreModel.thesis_hoosier:
@@ -211,4 +218,4 @@ def forces(tp: ti.template(), sx, sy, fz):
         scale = ti.max(1.0 + tp.load_sensitivity * dfz, 0.1) * fz * tp.grip_scale
         fx0 = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
         fy0 = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
-    return fx0 * sx / se, fy0 * sy / se, fx0 / se, alpha * TO_DEG
+    return fx0 * sx / se, fy0 * sy / se, fx0 / se, fy0 / se

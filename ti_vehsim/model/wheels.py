@@ -61,15 +61,22 @@ def gain(omega, u_w, kx, inertia, radius, dt):
 
 
 @ti.func
+def carrier_share(delta, g, driven, n, carrier_inertia, dt):
+    """The driven wheels' speed change (vec4) once the carrier's inertia acts on their mean, for a change
+    ``delta`` each would take on its own: equal torque to each driven wheel, tau = -(J / n) d(mean
+    omega)/dt, solved implicitly with the wheels' responses ``g`` (Sherman-Morrison for the rank-one
+    coupling). Linear in delta."""
+    k = carrier_inertia / (n * dt)
+    return delta - driven * (g * (k * delta.dot(driven) / n / (1.0 + k * g.dot(driven) / n)))
+
+
+@ti.func
 def _carrier(omega_free, omega_old, g, driven, n, carrier_inertia, w_old, dt):
-    """The carrier's inertia on the mean driven-wheel speed: equal torque to each driven wheel,
-    tau = -(J / n) d(mean omega)/dt, solved implicitly with the wheels' responses (Sherman-Morrison
-    for the rank-one coupling)."""
+    """The carrier's inertia on the mean driven-wheel speed, whose old value is ``w_old``
+    (``carrier_share``)."""
     out = omega_free
     if carrier_inertia > 0.0:
-        k = carrier_inertia / (n * dt)
-        tau = -k * (omega_free.dot(driven) / n - w_old) / (1.0 + k * g.dot(driven) / n)
-        moved = omega_free + driven * (g * tau)
+        moved = w_old + carrier_share(omega_free - w_old, g, driven, n, carrier_inertia, dt)
         # a wheel the carrier's reaction would turn backwards stops instead (as under friction)
         out = ti.select(moved * omega_old < 0.0, 0.0, moved)
     return out
@@ -139,3 +146,29 @@ def spin_step(omega, u_w, u_new, kx, fx_w, t_drive, t_friction, inertia, radius,
     away = ti.select(away * sgn0 <= 0.0, 0.0, away)
     stopped = ti.select(dt * ti.abs(f_free) > dsl_fric, away, 0.0)
     return ti.select(omega != 0.0, rolling, stopped)
+
+
+@ti.func
+def coast_speeds(wp: ti.template(), omega, u_w, u_new, fx_w, t_rest, inertia, radius, g, driven, n_driven,
+                 carrier_inertia, dt):
+    """The rolling wheels' speeds at the end of the step with neither drive nor brake (vec4): ``spin_step``'s
+    rolling branch (``t_rest``: bearing friction and rolling resistance, against the spin), then the
+    carrier's inertia on the driven wheels. An extra torque T on the wheels adds ``pedal_response(g T)``."""
+    sgn = ti.select(omega > 0.0, 1.0, -1.0)
+    du = (u_new - u_w) / radius
+    free = omega + du + g * (-radius * fx_w - sgn * t_rest - inertia * du / dt)
+    out = free
+    if carrier_inertia > 0.0:
+        w_old = omega.dot(driven) / n_driven
+        out = w_old + carrier_share(free - w_old, g, driven, n_driven, carrier_inertia, dt)
+    return out
+
+
+@ti.func
+def pedal_response(delta, g, driven, n_driven, carrier_inertia, dt):
+    """How the wheels' speeds at the end of the step move (vec4) for a change ``delta`` of their free
+    speeds (an extra torque T: delta = g T): the driven ones share the carrier's inertia."""
+    out = delta
+    if carrier_inertia > 0.0:
+        out = carrier_share(delta, g, driven, n_driven, carrier_inertia, dt)
+    return out
