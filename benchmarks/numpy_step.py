@@ -158,25 +158,32 @@ class NumpyBench:
 
     def _limited(self, target, model, max_slip, aggression, longitudinal, watched, omega0, per_pedal, u_new, sy):
         """The pedal p in [0, target] with p = slip_limit(target, slip(p)), slip(p) the worst watched
-        wheel's slip at the end of the step (bisection, as many halvings as the kernel)."""
+        wheel's slip at the end of the step: bisection (as many halvings as the kernel), on the vehicles
+        whose limiter acts."""
         R = self.p.tyre.radius
 
-        def slip(pedal):
-            sl = (omega0 + per_pedal * pedal) * R - u_new
-            sl = np.where(u_new * (u_new + sl) < 0.0, -u_new, sl)
-            sx = sl / np.maximum(np.maximum(np.abs(u_new + sl), np.abs(u_new)), V_LOW)
-            worst = np.where(longitudinal != 0, np.max(np.abs(sx) * watched, axis=1, keepdims=True),
-                             np.max(np.sqrt(sx * sx + sy * sy) * watched, axis=1, keepdims=True))
+        def slip(pedal, rows):
+            sl = (omega0[rows] + per_pedal[rows] * pedal) * R - u_new[rows]
+            sl = np.where(u_new[rows] * (u_new[rows] + sl) < 0.0, -u_new[rows], sl)
+            sx = sl / np.maximum(np.maximum(np.abs(u_new[rows] + sl), np.abs(u_new[rows])), V_LOW)
+            worst = np.where(longitudinal[rows] != 0, np.max(np.abs(sx) * watched[rows], axis=1, keepdims=True),
+                             np.max(np.sqrt(sx * sx + sy[rows] ** 2) * watched[rows], axis=1, keepdims=True))
             return np.degrees(np.arctan(worst))
 
         out = _clamp(target, 0.0, 1.0)
-        active = (model != SlipLimiter.off) & (out > 0.0) & (slip(out) > max_slip)
-        lo, hi = np.zeros_like(out), out
-        for _ in range(LIMITER_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            over = mid > self._slip_limit(out, slip(mid), model, max_slip, aggression)
-            lo, hi = np.where(over, lo, mid), np.where(over, mid, hi)
-        return np.where(active, 0.5 * (lo + hi), out)
+        every = slice(None)
+        active = (model != SlipLimiter.off) & (out > 0.0) & (slip(out, every) > max_slip)
+        rows = np.flatnonzero(active[:, 0])
+        if rows.size:
+            top, m, k, a = out[rows], model[rows], max_slip[rows], aggression[rows]
+            lo, hi = np.zeros_like(top), top
+            for _ in range(LIMITER_BISECTIONS):
+                mid = 0.5 * (lo + hi)
+                over = mid > self._slip_limit(top, slip(mid, rows), m, k, a)
+                lo, hi = np.where(over, lo, mid), np.where(over, mid, hi)
+            out = out.copy()
+            out[rows] = 0.5 * (lo + hi)
+        return out
 
     def _ride(self, contact, zr, zr_dot, f_body, m_sprung, dt):
         cp, rp, rs = self.p.chassis, self.p.ride, self.s.ride

@@ -84,20 +84,26 @@ def test_the_limited_pedal_is_the_fixed_point_of_the_limiter_on_the_end_slip():
     per = np.array([[0.0, 0.0, 1.0, 1.2], [0.0, 0.0, 4.0, 4.0], [0.0, 0.0, 12.0, 10.0], [0.0, 0.0, 0.1, 0.1]]) * 12.0 / R
     per[:, :2] = 30.0  # a front wheel that would slip a lot: ignored by traction control
     target = np.array([1.0, 0.8, 1.0, 1.0])
+    half_width = 1.01 * target / 2 ** (driver.LIMITER_BISECTIONS + 1)  # the bisection's last interval
     for model, aggr in ((SlipLimiter.exponential, 120.0), (SlipLimiter.linear, 5.0)):
         out = np.zeros(4)
         _limited(target, np.ascontiguousarray(omega0), np.ascontiguousarray(per), u, REAR, int(model), 6.5, aggr, 1,
                  out)
+
+        def excess(i, p):  # p - slip_limit(target, slip(p)): negative below the fixed point, positive above
+            s = _slip_deg(p, omega0[i], per[i], u[i], REAR[0])
+            if s <= 6.5:
+                return p - target[i]
+            lim = target[i] * (6.5 / s) ** (0.02 * aggr) if model == SlipLimiter.exponential else \
+                target[i] - 0.01 * aggr * (s - 6.5)
+            return p - np.clip(lim, 0.0, 1.0)
+
         for i in range(4):
-            s = _slip_deg(out[i], omega0[i], per[i], u[i], REAR[0])
-            s_full = _slip_deg(target[i], omega0[i], per[i], u[i], REAR[0])
-            if s_full <= 6.5:
+            if _slip_deg(target[i], omega0[i], per[i], u[i], REAR[0]) <= 6.5:
                 assert out[i] == target[i]  # below the limit at the target: untouched
                 continue
-            want = target[i] * (6.5 / s) ** (0.02 * aggr) if model == SlipLimiter.exponential else \
-                target[i] - 0.01 * aggr * (s - 6.5)
             assert 0.0 < out[i] < target[i]
-            assert out[i] == pytest.approx(want, abs=2e-6), (model, i)
+            assert excess(i, out[i] - half_width[i]) <= 0.0 <= excess(i, out[i] + half_width[i]), (model, i)
         assert out[3] == target[3]  # the last row never reaches the limit
         assert out[2] < out[1] * target[0] / target[1]  # a wheel that spins up faster gets less throttle
     _limited(target, np.ascontiguousarray(omega0), np.ascontiguousarray(per), u, REAR, int(SlipLimiter.off), 6.5,

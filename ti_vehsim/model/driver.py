@@ -21,7 +21,7 @@ from .maths import DEG, TO_DEG, V_LOW, atan, atan2, clamp, sincos, wrap_angle
 from .path import finish_station, point, stations_ahead
 
 N_SECTORS = 32  # sectors a manoeuvre may have (the schema's limit)
-LIMITER_BISECTIONS = 20  # the limited pedal to 1e-6 of its target
+LIMITER_BISECTIONS = 12  # the limited pedal to 1/4096 of its target
 
 PARAMS = Group("driver", [
     integer("tc_model", "-", "traction control: SlipLimiter exponential, linear or off"),
