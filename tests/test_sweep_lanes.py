@@ -213,3 +213,26 @@ def test_a_five_million_run_design_is_expanded_a_chunk_at_a_time(tmp_path):
     assert plan.n_runs == MAX_RUNS and first[2].ids == list(range(8192, 12288)) and last.point[-1] == MAX_RUNS - 1
     assert prep.launches[0].params.shape[0] == 4096
     assert peak < 80 * 2 ** 20  # the whole plan would take gigabytes
+
+
+def test_a_sweep_that_does_not_ask_for_the_plan_lap_time_skips_the_full_grip_plan():
+    """The full-grip plan gives only the plan_lap_time metric: without it every other metric is the same
+    bit for bit, and the kernel left that plan out (its lap time is NaN)."""
+    from ti_vehsim.engine.layout import column
+    from ti_vehsim.simulation import run_packed
+    from ti_vehsim.sweep.worker import run_chunk
+
+    sets = [{"vehicle.mass.driver": m} for m in (60.0, 75.0, 90.0)]
+    prep = Preparer([SKIDPAD]).prepare([(k, 0, ov) for k, ov in enumerate(sets)])
+    assert len(prep.launches) == 1 and prep.launches[0].scene.vehicle.driver.grip_margin < 1.0
+    asked = ["skidpad_time", "event_time", "max_lateral_accel"]
+    without = run_chunk(0, prep, asked)["metrics"]
+    with_plan = run_chunk(0, prep, asked + ["plan_lap_time"])["metrics"]
+    assert _bits(without) == _bits(with_plan[:, :3])
+    assert np.all(np.isfinite(with_plan[:, 3])) and np.all(np.isfinite(without))
+    la = prep.launches[0]
+    params = la.params.copy()
+    params[:, column(PARAM_LAYOUT, "plan", "full_grip")] = 0.0
+    _, _, values = run_packed(la.scene, params, la.state, la.max_steps)
+    assert np.all(np.isnan(values["plan_lap_time"]))
+    assert _bits(values["skidpad_time"]) == _bits(without[:, 0])

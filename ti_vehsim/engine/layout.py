@@ -85,6 +85,12 @@ def make_types(real) -> DeviceTypes:
     )
 
 
+def column(lay: list, group: str | None, name: str) -> int:
+    """The column of member ``group.name`` (a scalar) in a packed matrix of layout ``lay``."""
+    (off,) = [e[2] for e in lay if e[0] == group and e[1] == name and e[3] == 0]
+    return off
+
+
 def pack_host(rows: Sequence[dict], lay: list, width: int) -> np.ndarray:
     """Per-vehicle nested dicts ``{group: {member: value}}`` -> one (n, width) float64 matrix."""
     n = len(rows)

@@ -20,13 +20,14 @@ throughout.
    paths start both at the slowest apex, so the plan is periodic.
 
 Two plans are made per vehicle: at full grip, whose lap time is the ``plan_lap_time`` metric (the QSS
-limit of this car on this track), and at the driver's ``grip_margin``, which the driver follows. The
+limit of this car on this track; a sweep that does not ask for that metric skips it), and at the
+driver's ``grip_margin``, which the driver follows. The
 library's QSS in ``ti_vehsim.track.speedplan`` is the independent reference this plan is tested against.
 """
 
 import taichi as ti
 
-from .declare import Group, host_vector, real, vector
+from .declare import Group, host_vector, integer, real, vector
 from .maths import RPM, G
 from .powertrain import table_torque
 from . import electric, ride, tyre
@@ -41,6 +42,7 @@ PARAMS = Group("plan", [
     vector("grip", 4, "-, 1/N", "peak friction as lines in load: mu0_x, mu1_x, mu0_y, mu1_y"),
     real("roll_share_front", "-", "front axle's share of the lateral load transfer"),
     real("brake_bias_front", "-", "front share of the brake torque"),
+    integer("full_grip", "-", "1: the full-grip plan is made as well (its lap time is plan_lap_time)"),
 ])
 STATE = Group("plan", [])
 TRACE = ()
@@ -48,7 +50,8 @@ TRACE = ()
 
 def params(vehicle, scene) -> dict:
     return {"margin": vehicle.driver.grip_margin, "grip": host_vector(*tyre.grip_line(vehicle)),
-            "roll_share_front": ride.roll_share_front(vehicle), "brake_bias_front": vehicle.brakes.bias_front}
+            "roll_share_front": ride.roll_share_front(vehicle), "brake_bias_front": vehicle.brakes.bias_front,
+            "full_grip": 1}
 
 
 @ti.func
@@ -386,11 +389,13 @@ def fill(p: ti.template(), path: ti.template(), lane, scale):
 
 @ti.func
 def plan_lane(p: ti.template(), path: ti.template(), lane):
-    """The full-grip plan's lap time (returned), and the driver's plan at its grip margin left in
+    """The full-grip plan's lap time (returned; NaN where ``full_grip`` is 0 and the driver's margin is
+    below 1, so that plan is not made), and the driver's plan at its grip margin left in
     path.plan[lane, :]."""
-    t_full = 0.0
+    t_full = ti.math.nan
     passes = 2 if p.plan.margin < 1.0 else 1
-    for k in range(passes):  # a runtime loop, so the plan is compiled once
+    first = 1 if passes == 2 and p.plan.full_grip == 0 else 0
+    for k in range(first, passes):  # a runtime loop, so the plan is compiled once
         t = fill(p, path, lane, ti.select(k == 0, 1.0, p.plan.margin))
         if k == 0:
             t_full = t

@@ -41,6 +41,7 @@ def run_chunk(chunk_id: int, prepared, metrics: Sequence[str], arch: str = "cpu"
     """Simulate the valid runs of one prepared chunk, in ``prepared.order``; returns statuses,
     messages and a (n, len(metrics)) float64 matrix, plus timings and which process ran it."""
     _init(arch, fp)
+    from ..engine.layout import PARAM_LAYOUT, column
     from ..simulation import run_loaded, run_packed
 
     t = time.perf_counter()
@@ -54,8 +55,13 @@ def run_chunk(chunk_id: int, prepared, metrics: Sequence[str], arch: str = "cpu"
             return None
         return lambda done, total: on_progress(before + done, n)
 
+    full_grip = column(PARAM_LAYOUT, "plan", "full_grip")
     for la in prepared.launches:
-        st, msg, values = run_packed(la.scene, la.params, la.state, la.max_steps, arch=arch, fp=fp,
+        params = la.params
+        if "plan_lap_time" not in metrics:  # the full-grip plan only gives that metric: the driver's plan only
+            params = params.copy()
+            params[:, full_grip] = 0.0
+        st, msg, values = run_packed(la.scene, params, la.state, la.max_steps, arch=arch, fp=fp,
                                      on_progress=progress(row))
         k = len(st)
         status += st
