@@ -121,6 +121,46 @@ def test_planar_chassis_newton_and_euler():
 
 
 @ti.kernel
+def _end_forces(cp: ti.template(), start: ti.template(), dfx: A, dfy: A, kxu: A, kyv: A, cw: A, sw: A,
+                mass: ti.f64, dt: ti.f64, out: A):
+    for _ in range(1):
+        cs = start[None]
+        chassis.end_of_step_forces(cp[None], cs, vec4(dfx, 0), vec4(dfy, 0), vec4(kxu, 0), vec4(kyv, 0),
+                                   vec4(cw, 0), vec4(sw, 0), mass, dt)
+        out[0] = cs.vx
+        out[1] = cs.vy
+        out[2] = cs.yaw_rate
+
+
+def test_end_of_step_forces_are_half_the_force_change_on_every_axis():
+    """The trapezoid's second half: each tyre's force change over the step (wheel frame, the fronts
+    steered by 0.2 rad) turned into the body frame, half of it on surge, sway and yaw; and linearly
+    implicit: with a huge stiffness the change is the one that cancels the force change, not more."""
+    c = vehicle_groups()["chassis"]
+    cp = group_field(chassis.PARAMS, c)
+    m, dt, delta = 280.0, 0.004, 0.2
+    row = lambda *v: np.array([v], float)  # noqa: E731
+    cw, sw = row(math.cos(delta), math.cos(delta), 1.0, 1.0), row(math.sin(delta), math.sin(delta), 0.0, 0.0)
+    dfx, dfy = row(30.0, -20.0, 80.0, 60.0), row(150.0, 120.0, -40.0, 90.0)
+    zero = np.zeros((1, 4))
+    start = group_field(chassis.STATE, {**chassis.STATE.zeros(), "vx": 12.0, "vy": 0.3, "yaw_rate": 0.5})
+    out = np.zeros(3)
+    _end_forces(cp, start, dfx, dfy, zero, zero, cw, sw, m, dt, out)
+    fxb, fyb = dfx * cw - dfy * sw, dfx * sw + dfy * cw
+    x, y = np.asarray(c["corner_x"]), np.asarray(c["corner_y"])
+    assert out[0] == pytest.approx(12.0 + 0.5 * dt * fxb.sum() / m, rel=1e-14)
+    assert out[1] == pytest.approx(0.3 + 0.5 * dt * fyb.sum() / m, rel=1e-14)
+    assert out[2] == pytest.approx(0.5 + 0.5 * dt * (x * fyb - y * fxb).sum() / c["yaw_inertia"], rel=1e-14)
+    # stiff tyres (dFy/dv = 1e12 N s/m each): the sway change tends to the one whose own force change
+    # cancels the imposed one, sum(dFy_b) / sum(k cos^2) (to within 1 / (h K)), and likewise the others
+    k = np.full((1, 4), 1e12)
+    _end_forces(cp, start, dfx, dfy, zero, k, cw, sw, m, dt, out)
+    assert out[1] - 0.3 == pytest.approx(fyb.sum() / (k * cw * cw).sum(), rel=1e-5)
+    assert out[2] - 0.5 == pytest.approx((x * fyb - y * fxb).sum() / (k * x * x).sum(), rel=1e-5)
+    assert out[0] - 12.0 == pytest.approx(fxb.sum() / (k * sw * sw).sum(), rel=1e-5)
+
+
+@ti.kernel
 def _limit(target: A, slip: A, model: ti.i32, max_slip: ti.f64, aggr: ti.f64, out: A):
     for i in range(target.shape[0]):
         out[i] = driver.slip_limit(target[i], slip[i], model, max_slip, aggr)
