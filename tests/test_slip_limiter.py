@@ -29,7 +29,7 @@ def _wheel_step(wp: ti.template(), omega: A, u_w: A, u_new: A, kx: A, fx: A, t_d
         td, tr, tb, inr, dv = vec4(t_drive, i), vec4(t_rest, i), vec4(t_brake, i), vec4(inertia, 0), vec4(driven, 0)
         g = wheels.gain(w, u0, k, inr, R, dt)
         n = dv.sum()
-        store4(predicted, i, wheels.coast_speeds(wp[None], w, u0, u1, f, tr, inr, R, g, dv, n, carrier, dt)
+        store4(predicted, i, wheels.coast_speeds(w, u0, u1, f, tr, inr, R, g, dv, n, carrier, dt)
                + wheels.pedal_response(g * td, g, dv, n, carrier, dt)
                + wheels.pedal_response(-g * tb, g, dv, n, carrier, dt))
         free = wheels.spin_step(w, u0, u1, k, f, td, tr + tb, inr, R, dt)

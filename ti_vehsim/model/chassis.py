@@ -20,6 +20,7 @@ import taichi as ti
 
 from .declare import Group, channel, host_vector, real, wheels
 from .maths import G, kahan
+from .tyre import to_body
 
 PARAMS = Group("chassis", [
     real("dry_mass", "kg", "the whole car without fuel: sprung, driver and unsprung"),
@@ -170,7 +171,7 @@ def end_of_step_forces(cp: ti.template(), cs: ti.template(), dfx_w, dfy_w, kx_u,
     walking pace an explicit half step would overshoot and can hold the car still."""
     h = 0.5 * dt / mass
     hz = 0.5 * dt / cp.yaw_inertia
-    dfx_b, dfy_b = dfx_w * cs_w - dfy_w * sn_w, dfx_w * sn_w + dfy_w * cs_w
+    dfx_b, dfy_b = to_body(dfx_w, dfy_w, cs_w, sn_w)
     dmz = (cp.corner_x * dfy_b - cp.corner_y * dfx_b).sum()
     cs.vx += h * dfx_b.sum() / (1.0 + h * (kx_u * cs_w * cs_w + ky_v * sn_w * sn_w).sum())
     cs.vy += h * dfy_b.sum() / (1.0 + h * (kx_u * sn_w * sn_w + ky_v * cs_w * cs_w).sum())

@@ -150,8 +150,8 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
     pt = p.powertrain
     throttle, brake = driver.pedal_controls(
         p, s, sec, course, lane, speed,
-        wheels.coast_speeds(p.wheels, s.wheels.omega, u_w, u_new, fx_w, t_rest, inertia, p.tyre.radius, g,
-                            pt.driven, pt.n_driven, carrier_inertia, dt),
+        wheels.coast_speeds(s.wheels.omega, u_w, u_new, fx_w, t_rest, inertia, p.tyre.radius, g, pt.driven,
+                            pt.n_driven, carrier_inertia, dt),
         wheels.pedal_response(g * drive_full, g, pt.driven, pt.n_driven, carrier_inertia, dt),
         wheels.pedal_response(-sgn * g * brakes.torque(p.brakes, 1.0), g, pt.driven, pt.n_driven, carrier_inertia,
                               dt),
@@ -190,7 +190,7 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         if relaxing:  # the lag carried to the next step: relaxed towards the corrected end's slip
             _u, v_end, _c, _s = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
                                                       steer_end, geo_steer, p.ride.steer_geometry)
-            s.tyre.slip_y, share = tyre.relax(sy, sy_start, -v_end / d_new, u_mean, p.tyre.relaxation_length, dt)
+            s.tyre.slip_y, _share = tyre.relax(sy, sy_start, -v_end / d_new, u_mean, p.tyre.relaxation_length, dt)
     else:
         omega *= 0.0
 

@@ -149,8 +149,7 @@ def spin_step(omega, u_w, u_new, kx, fx_w, t_drive, t_friction, inertia, radius,
 
 
 @ti.func
-def coast_speeds(wp: ti.template(), omega, u_w, u_new, fx_w, t_rest, inertia, radius, g, driven, n_driven,
-                 carrier_inertia, dt):
+def coast_speeds(omega, u_w, u_new, fx_w, t_rest, inertia, radius, g, driven, n_driven, carrier_inertia, dt):
     """The rolling wheels' speeds at the end of the step with neither drive nor brake (vec4): ``spin_step``'s
     rolling branch (``t_rest``: bearing friction and rolling resistance, against the spin), then the
     carrier's inertia on the driven wheels. An extra torque T on the wheels adds ``pedal_response(g T)``."""
