@@ -98,6 +98,17 @@ def test_lateral_load_transfer_split_is_milliken(circle_runs):
     assert rolls[2] < 0.6 * rolls[0]
 
 
+def test_the_plans_roll_gradient_is_the_cars_roll_on_the_circle(circle_runs):
+    """``ride.roll_gradient`` (the speed plan's body roll per unit ay, which leans its cambered wheels)
+    against the roll the full car settles to on the circle at 0.3, 0.5 and 0.7 g, for every setup:
+    roll centres, bars, camber and steer: within 1 %."""
+    for overrides, run in zip(SETUPS, circle_runs):
+        v = load_scene(CIRCLE, overrides).vehicle
+        for ay_g in (0.3, 0.5, 0.7):
+            st = _at(run.trace, ay_g)
+            assert st["roll"] == pytest.approx(ride.roll_gradient(v) * st["ay"], rel=0.01), (overrides, ay_g)
+
+
 def _lateral_force(t, alpha, fz):
     """Magic Formula lateral force at slip angle alpha and load fz, written out with numpy [N]."""
     d = t.mu_y * t.tcc * (1 + t.load_sensitivity * (fz - t.nominal_load) / t.nominal_load) * fz

@@ -123,6 +123,48 @@ def test_the_cars_plan_is_the_independent_qss(name, shipped):
     np.testing.assert_allclose(full[moving], ref.v[moving], rtol=0.05)
 
 
+CAMBER = {"vehicle.tyre.camber_stiffness": 0.8, "vehicle.tyre.camber_grip_loss": 2.0,
+          "vehicle.suspension.front.camber_roll": 0.6, "vehicle.suspension.rear.camber_roll": 0.6}
+
+
+def _static_camber(deg):
+    return {**CAMBER, "vehicle.suspension.front.static_camber_deg": deg, "vehicle.suspension.rear.static_camber_deg": deg}
+
+
+@pytest.mark.parametrize("name", ["fs_skidpad", "fs_autocross"])
+def test_the_plan_sees_camber_as_the_independent_qss(name):
+    """Camber in the plan: tyres with camber terms, wheels losing 0.6 of the roll, at 0 and -3 deg of
+    static camber. The kernel's full-grip plan against the library's QSS given each wheel's
+    inclination in the turn (written apart, in tests/envelope.py): lap times within 0.2 %, and the
+    lap time -3 deg saves (the number a team acts on) within 5 % of the QSS's."""
+    sets = [_static_camber(0.0), _static_camber(-3.0)]
+    runs = simulate(SCENES / f"{name}.yaml", [{**s, "vehicle.driver.grip_margin": 1.0, "limits.max_time": 1.0}
+                                             for s in sets], fp="f64", traces=False)
+    kernel, qss = [], []
+    for s, run in zip(sets, runs):
+        ls = load_scene(SCENES / f"{name}.yaml", s)
+        g = ls.scene.track.geometry()
+        qss.append(speed_plan(g, envelope_vehicle(ls.vehicle), v_start=None if g.closed else 0.0).lap_time)
+        kernel.append(run.metrics["plan_lap_time"])
+    np.testing.assert_allclose(kernel, qss, rtol=2e-3)
+    assert qss[1] - qss[0] < -0.1
+    assert kernel[1] - kernel[0] == pytest.approx(qss[1] - qss[0], rel=0.05)
+
+
+def test_static_camber_costs_on_the_skidpad_what_the_plan_says():
+    """A static-camber sweep on the skidpad (0 to -3 deg, the wheels losing 0.6 of the roll): the car's
+    time falls smoothly with every half degree, and its relative change within 20 % of its own
+    full-grip plan's (the driver drives a plan that knows the camber)."""
+    levels = np.arange(0.0, -3.01, -0.5)
+    runs = simulate(SCENES / "fs_skidpad.yaml", [_static_camber(float(c)) for c in levels], traces=False)
+    assert all(r.status == "ok" for r in runs)
+    t = np.array([r.metrics["skidpad_time"] for r in runs])
+    plan = np.array([r.metrics["plan_lap_time"] for r in runs])
+    assert np.all(np.diff(t) < 0) and np.all(np.diff(plan) < 0)
+    assert t[-1] / t[0] - 1 == pytest.approx(plan[-1] / plan[0] - 1, rel=0.20)
+    assert t[0] - t[-1] > 0.02
+
+
 def test_the_car_drives_within_4_percent_of_its_full_grip_plan(shipped):
     """A driver that drives the plan: the full car's lap within 4 % of its own quasi-steady limit (the
     plan at full grip) on the autocross and each endurance lap, and its hardest braking within 10 % of

@@ -7,7 +7,10 @@ stays at zero);
 each tyre's peak forces from the car's own tyre model at its load (peak friction as a line in the load,
 ``tyre.grip_line``), and a friction ellipse per axle. Lateral force is shared by the axles as in steady
 cornering, ``Fy_front = m ay b / L``, steered by the kinematic angle ``atan(L kappa)``, whose rearward
-part (cornering scrub) the car must also overcome. Traction is the driven axle's ellipse, or the best gear's engine
+part (cornering scrub) the car must also overcome. With camber terms on the tyres, each wheel leans by
+its static camber, its axle's compression under downforce and the steady body roll ``roll_gradient x
+ay``; that scales its peak slip force and adds its camber thrust (``tyre.camber_terms``), which the
+axle's lateral share need not take from the ellipse. Traction is the driven axle's ellipse, or the best gear's engine
 force with the rotating parts it spins up (engine and gearbox, the wheels) counted as equivalent mass;
 braking is both axles at the fixed brake bias and the brakes' torque; drag and rolling resistance act
 throughout.
@@ -35,6 +38,7 @@ from . import electric, ride, tyre
 V_CAP = 120.0  # m/s: no plan is faster
 STRAIGHT = 1e-5  # 1/m: a station of lower curvature is straight (its apex speed is the top speed)
 BISECTIONS = 16  # halvings of the apex speed's bracket [0, quadratic root]: 0.3 mm/s at 20 m/s
+CAMBER_BRACKET = 1.5  # the apex speed's bracket with camber: this x the quadratic root (a slick's thrust adds a few %)
 AX_ITERATIONS = 5  # fixed-point iterations of the load transfer (contraction about mu h / L ~ 0.3)
 
 PARAMS = Group("plan", [
@@ -42,6 +46,7 @@ PARAMS = Group("plan", [
     vector("grip", 4, "-, 1/N", "peak friction as lines in load: mu0_x, mu1_x, mu0_y, mu1_y"),
     real("roll_share_front", "-", "front axle's share of the lateral load transfer"),
     real("brake_bias_front", "-", "front share of the brake torque"),
+    real("roll_gradient", "rad s^2/m", "steady body roll per unit lateral acceleration (the camber it makes)"),
     integer("full_grip", "-", "1: the full-grip plan is made as well (its lap time is plan_lap_time)"),
 ])
 STATE = Group("plan", [])
@@ -51,7 +56,7 @@ TRACE = ()
 def params(vehicle, scene) -> dict:
     return {"margin": vehicle.driver.grip_margin, "grip": host_vector(*tyre.grip_line(vehicle)),
             "roll_share_front": ride.roll_share_front(vehicle), "brake_bias_front": vehicle.brakes.bias_front,
-            "full_grip": 1}
+            "roll_gradient": ride.roll_gradient(vehicle), "full_grip": 1}
 
 
 @ti.func
@@ -146,12 +151,39 @@ def axles(p: ti.template(), v, ax, kappa, scale):
     fy_f = _peak(g[2], g[3], ff - fi, scale) + _peak(g[2], g[3], fi, scale)
     fx_r = _peak(g[0], g[1], fr - ri, scale) + _peak(g[0], g[1], ri, scale)
     fy_r = _peak(g[2], g[3], fr - ri, scale) + _peak(g[2], g[3], ri, scale)
+    thrust_f = 0.0
+    thrust_r = 0.0
+    if camber_on(p):
+        fy_f, thrust_f, fy_r, thrust_r = _cambered(p, v2, ay, ti.Vector([fi, ff - fi, ri, fr - ri]), scale)
     inv_cos, _sin = steer_terms(p, kappa)
-    uf = m * ay * b / L * inv_cos / ti.max(fy_f, 1e-9)
-    ur = m * ay * a / L / ti.max(fy_r, 1e-9)
+    uf = ti.abs(m * ay * b / L * inv_cos - thrust_f) / ti.max(fy_f, 1e-9)
+    ur = ti.abs(m * ay * a / L - thrust_r) / ti.max(fy_r, 1e-9)
     left_f = ti.select(uf <= 1.0, fx_f * ti.sqrt(ti.max(1.0 - uf * uf, 0.0)), -1.0)
     left_r = ti.select(ur <= 1.0, fx_r * ti.sqrt(ti.max(1.0 - ur * ur, 0.0)), -1.0)
     return left_f, left_r
+
+
+@ti.func
+def camber_on(p: ti.template()):
+    """The tyres have camber terms (a runtime switch, as the step's)."""
+    return p.tyre.camber_stiffness > 0.0 or p.tyre.camber_grip_loss > 0.0
+
+
+@ti.func
+def _cambered(p: ti.template(), v2, ay, fz, scale):
+    """Each axle's peak lateral force from slip and its camber thrust in a steady left turn at ay
+    (speed^2 v2; fz: the loads FL, FR, RL, RR, the right wheels outer): the body rolled by
+    ``roll_gradient`` ay, the axles compressed by their downforce, each wheel's inclination
+    (``ride.lean``) scaling its peak slip force and adding its thrust (``tyre.camber_terms``), both
+    scaled by the plan's share of the grip. Returns (peak_f, thrust_f, peak_r, thrust_r)."""
+    rp, g = p.ride, p.plan.grip
+    squash = ti.Vector([p.aero.downforce_front, p.aero.downforce_front, p.aero.downforce_rear,
+                        p.aero.downforce_rear]) * v2 / (2.0 * rp.spring_rate)
+    gamma = ride.lean(rp, squash, p.plan.roll_gradient * ay)
+    grip, thrust = tyre.camber_terms(p.tyre, fz, gamma)
+    peak = ti.Vector([_peak(g[2], g[3], fz[w], scale) for w in ti.static(range(4))]) * grip
+    thrust *= scale
+    return peak[0] + peak[1], thrust[0] + thrust[1], peak[2] + peak[3], thrust[2] + thrust[3]
 
 
 @ti.func
@@ -240,6 +272,8 @@ def apex_speed(p: ti.template(), kappa, scale, guess):
         w_r = _lateral_root(g[2], g[3], m * G * a / L, p.aero.downforce_rear,
                             (1.0 - pl.roll_share_front) * m * kappa * h / t_r, m * kappa * a / L, scale)
         v = ti.sqrt(ti.min(w_f, w_r))
+        if camber_on(p):  # the quadratic leaves out the camber thrust, which can raise the limit
+            v = ti.min(CAMBER_BRACKET * v, V_CAP)
     # the quadratic ignores an unloaded inner wheel and the driven axle's drag: bisect below it if
     # steady cornering is not possible there
     k = guess

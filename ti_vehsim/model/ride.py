@@ -139,6 +139,23 @@ def roll_axis_height(vehicle) -> float:
     return s.front.roll_centre_height + (s.rear.roll_centre_height - s.front.roll_centre_height) * a / L
 
 
+def roll_gradient(vehicle) -> float:
+    """Steady body roll per unit lateral acceleration [rad per m/s^2] (left side up + in a left turn):
+    the statics of each axle's springs and bar in series with its tyres, the axles' sprung lateral
+    forces ``m_s ay b / L`` and ``m_s ay a / L`` through their roll centres (the geometric part rolls
+    the body through the tyres' compliance only), and gravity's moment of the rolled body about the
+    roll axis. The speed plan's camber in a turn (the unsprung mass at the ground, as in the ride)."""
+    c, s, g = corners(vehicle), vehicle.suspension, vehicle.geometry
+    h, kt, L, a = vehicle.cg.z, vehicle.tyre.vertical_stiffness, g.wheelbase, vehicle.cg.x
+    moment, stiffness = 0.0, -c.m_sprung * G * (h - roll_axis_height(vehicle))
+    for axle, t, share in ((s.front, g.track_front, (L - a) / L), (s.rear, g.track_rear, a / L)):
+        ks, kt_axle = axle.spring_rate * t * t / 2.0 + axle.anti_roll_bar, kt * t * t / 2.0
+        fs = c.m_sprung * share  # the axle's sprung lateral force per unit ay
+        moment = moment + fs * (h - axle.roll_centre_height) + ks * fs * axle.roll_centre_height / (ks + kt_axle)
+        stiffness = stiffness + ks * kt_axle / (ks + kt_axle)
+    return moment / stiffness
+
+
 def roll_stiffness(vehicle) -> tuple[float, float]:
     """Front and rear roll stiffness [N m/rad]: each axle's springs (k t^2 / 2) and anti-roll bar, in
     series with its tyres (k_t t^2 / 2)."""
@@ -220,9 +237,15 @@ def inclination(cp: ti.template(), rp: ti.template(), rs: ti.template()):
     (top out +) at static ride height plus ``camber_bump`` x the axle's mean suspension compression,
     turned into the car's frame (a right wheel's top out leans right), less ``camber_roll`` x the body
     roll (a roll to the right, left side up, leans the wheels right)."""
-    d = compression(cp, rs)
+    return lean(rp, compression(cp, rs), rs.roll)
+
+
+@ti.func
+def lean(rp: ti.template(), d, roll):
+    """Each wheel's inclination to the road (vec4, rad, top leaning to the car's left +) at suspension
+    compressions d (vec4, m) and body roll ``roll`` (rad, left side up +): ``inclination`` of a state."""
     camber = rp.static_camber + rp.camber_bump * (0.5 * (d + _swap(d)))
-    return ti.Vector([camber[0], -camber[1], camber[2], -camber[3]]) - rp.camber_roll * rs.roll
+    return ti.Vector([camber[0], -camber[1], camber[2], -camber[3]]) - rp.camber_roll * roll
 
 
 @ti.func

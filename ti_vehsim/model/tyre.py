@@ -174,7 +174,15 @@ def relax(lagged, start, end, u, length, dt):
 def camber(tp: ti.template(), fy, fz, gamma):
     """Lateral force (vec4, wheel frame) with the camber terms: the grip change and the camber thrust,
     gamma = inclination to the road, top leaning to the wheel's +y."""
-    return fy * (1.0 - tp.camber_grip_loss * gamma * gamma) + tp.camber_stiffness * fz * gamma
+    grip, thrust = camber_terms(tp, fz, gamma)
+    return fy * grip + thrust
+
+
+@ti.func
+def camber_terms(tp: ti.template(), fz, gamma):
+    """The camber terms at load fz and inclination gamma: the factor on the slip force, 1 - p gamma^2,
+    and the camber thrust k Fz gamma (towards the side the top leans to)."""
+    return 1.0 - tp.camber_grip_loss * gamma * gamma, tp.camber_stiffness * fz * gamma
 
 
 @ti.func

@@ -30,6 +30,9 @@ Load model and assumptions (documented for the README):
   ``roll_share_front`` (default ``track_front / (track_front + track_rear)``, which makes the
   per-side transfer equal on both axles); an unloaded inner wheel is clamped at 0 N;
 - lateral force split between axles by steady yaw balance: ``Fy_f = m ay b / L``;
+- camber (optional): each wheel's inclination, a function of speed and lateral acceleration, scales
+  its peak lateral force and adds a thrust that the axle's lateral share need not take from its
+  ellipse;
 - traction: driven axle(s) (``all`` = ideal split) within their ellipse, and ``drive_force(v)``;
 - braking: all four tyres with ideal distribution (or a fixed ``brake_bias_front``) and
   ``brake_force_max``; drag ``k_drag v^2`` and rolling resistance help braking.
@@ -111,6 +114,12 @@ class EnvelopeVehicle:
     v_max: float = 120.0
     traction_mass: float = 0.0  # equivalent mass the driven tyres also accelerate (undriven wheels' I / R^2)
     steered_front: bool = False  # front tyres steered by atan(L kappa): their lateral force / cos, and its scrub
+    # camber(v, |ay|) -> inclination of the outer-front, inner-front, outer-rear, inner-rear wheels to the
+    # road, top leaning into the turn + (rad); each scales its peak lateral force by 1 - p gamma^2 and
+    # adds a thrust k fz gamma into the turn (k = camber_stiffness, p = camber_grip_loss)
+    camber: Optional[Callable[[np.ndarray, np.ndarray], tuple]] = None
+    camber_stiffness: float = 0.0
+    camber_grip_loss: float = 0.0
 
     def __post_init__(self) -> None:
         def pos(name):
@@ -183,19 +192,27 @@ class EnvelopeVehicle:
         return (ff - fi, fi), (fr - ri, ri)
 
     def _capacity(self, v, ax, ay_abs):
-        """Axle peak forces (FXf, FYf, FXr, FYr) at the quasi-static loads."""
+        """Axle peak forces (FXf, FYf, FXr, FYr) at the quasi-static loads, and each axle's camber
+        thrust into the turn (Tf, Tr; 0 without ``camber``)."""
         (fo, fi), (ro, ri) = self._side_loads(v, ax, ay_abs)
         fz = np.stack(np.broadcast_arrays(fo, fi, ro, ri))
         fx, fy = self.peak_force(fz)
         fx = np.broadcast_to(np.asarray(fx, float), fz.shape)
         fy = np.broadcast_to(np.asarray(fy, float), fz.shape)
-        return fx[0] + fx[1], fy[0] + fy[1], fx[2] + fx[3], fy[2] + fy[3]
+        thrust = np.zeros(fz.shape)
+        if self.camber is not None:
+            lean = self.camber(np.asarray(v, float), np.asarray(ay_abs, float))
+            gamma = np.stack(np.broadcast_arrays(*lean, fo)[:4])
+            fy = fy * (1.0 - self.camber_grip_loss * gamma ** 2)
+            thrust = self.camber_stiffness * fz * gamma
+        return (fx[0] + fx[1], fy[0] + fy[1], fx[2] + fx[3], fy[2] + fy[3],
+                thrust[0] + thrust[1], thrust[2] + thrust[3])
 
     def _limits(self, v, ay_abs, ax):
         """(lat_ok, traction force, brake force, resistance) at loads for (v, ax, ay)."""
         v = np.asarray(v, float)
         m, L = self.mass, self.wheelbase
-        FXf, FYf, FXr, FYr = self._capacity(v, ax, ay_abs)
+        FXf, FYf, FXr, FYr, Tf, Tr = self._capacity(v, ax, ay_abs)
         fyf = m * ay_abs * self.b / L
         fyr = m * ay_abs * self.cg_to_front_axle / L
         scrub = 0.0
@@ -204,9 +221,9 @@ class EnvelopeVehicle:
                 x = np.where(v > 1e-6, L * ay_abs / np.maximum(v * v, 1e-12), 0.0)
             fyf = fyf * np.sqrt(1.0 + x * x)
             scrub = fyf * x / np.sqrt(1.0 + x * x)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uf = np.where(fyf > 0, fyf / FYf, 0.0)
-            ur = np.where(fyr > 0, fyr / FYr, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):  # the slip forces take what the thrust does not
+            uf = np.where(fyf != Tf, np.abs(fyf - Tf) / FYf, 0.0)
+            ur = np.where(fyr != Tr, np.abs(fyr - Tr) / FYr, 0.0)
         uf = np.nan_to_num(uf, nan=np.inf)
         ur = np.nan_to_num(ur, nan=np.inf)
         lat_ok = (uf <= 1.0) & (ur <= 1.0)
