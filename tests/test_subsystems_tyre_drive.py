@@ -9,6 +9,7 @@ import pytest
 import taichi as ti
 
 from probe import group_field, loaded, store4, vec4, vehicle_groups
+from ti_vehsim.engine.batch import ensure_init
 from ti_vehsim.model import aero, brakes, powertrain, tyre, wheels
 from ti_vehsim.model.maths import RPM
 
@@ -160,6 +161,29 @@ def test_contact_patch_velocity_is_rigid_body_motion(extra):
     d = np.array([steer, steer, 0.0, 0.0]) + add
     np.testing.assert_allclose(u[0], vel[:, 0] * np.cos(d) + vel[:, 1] * np.sin(d), rtol=1e-13)
     np.testing.assert_allclose(v[0], -vel[:, 0] * np.sin(d) + vel[:, 1] * np.cos(d), rtol=1e-13)
+
+
+@ti.kernel
+def _turned(steer: ti.f64, extra: A, per_wheel: ti.i32, delta: ti.f64, cs: A, sn: A):
+    c0, s0 = tyre.wheel_frames(steer, vec4(extra, 0), per_wheel)
+    c1, s1 = tyre.turned(c0, s0, delta)
+    store4(cs, 0, c1)
+    store4(sn, 0, s1)
+
+
+@pytest.mark.parametrize("extra", [None, [0.01, -0.01, -0.004, 0.006]])
+@pytest.mark.parametrize("delta", [0.0, 0.003, -0.2])
+def test_turned_wheel_frames_are_the_frames_of_the_turned_steer(extra, delta):
+    """The wheel frames turned on by a steer change (the relaxing tyre's start and end of the step):
+    each front wheel's angle grows by delta, the rears' stay, with or without per-wheel steer."""
+    ensure_init("cpu", "f64")
+    steer = 0.15
+    add = np.zeros(4) if extra is None else np.array(extra)
+    cs, sn = np.zeros((1, 4)), np.zeros((1, 4))
+    _turned(steer, np.ascontiguousarray(add.reshape(1, 4)), int(extra is not None), delta, cs, sn)
+    d = np.array([steer + delta, steer + delta, 0.0, 0.0]) + add
+    np.testing.assert_allclose(cs[0], np.cos(d), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(sn[0], np.sin(d), rtol=0, atol=1e-14)
 
 
 @ti.kernel

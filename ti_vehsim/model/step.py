@@ -99,8 +99,8 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
     sy_start = sy
     if relaxing:  # the lagged slip (a state) makes the force; the kinematic one drives it (at the start: the
         # wheel angle half a step before steer_mid)
-        _u0, v0, _c0, _s0 = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
-                                                  steer, geo_steer, p.ride.steer_geometry)
+        cs0, sn0 = tyre.turned(cs_w, sn_w, steer - steer_mid)
+        _u0, v0 = tyre.patch_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, cs0, sn0)
         sy_start = -v0 / tyre.slip_speed(s.wheels.omega, u_w, p.tyre.radius)
         sy = s.tyre.slip_y
     fx_w, fy_w, kx, ky = tyre.forces(p.tyre, sx, sy, fz)
@@ -138,8 +138,7 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         spin += p.electric.rotor_inertia.sum()
     # the slip each wheel ends the step on with no pedal, and what full throttle and full brake add to it
     # (the powertrain's torque per unit throttle, the brakes' per unit pedal, as the feed-forward sees them)
-    u_new, v_new, _c, _s = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
-                                                 steer_mid, geo_steer, p.ride.steer_geometry)
+    u_new, v_new = tyre.patch_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, cs_w, sn_w)
     inertia = ti.Vector([p.wheels.inertia, p.wheels.inertia, p.wheels.inertia, p.wheels.inertia])
     if electric_on:
         inertia += p.electric.rotor_inertia
@@ -177,20 +176,22 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         ky_v = ky / d_new
         u_mean = 0.5 * (ti.abs(u_w) + ti.abs(u_new))
         share = 0.0 * sy
-        steer_end = 0.0
+        v1 = v_new  # where relaxing: the lateral velocities, and the wheel frames, at the end's wheel angles
+        cs_end, sn_end = cs_w, sn_w
         if relaxing:  # the lagged slip at the end: relaxed over the step towards the kinematic slip, which
             # goes from the start's to the end's (wheel angles half a step either side of steer_mid)
             steer_end = clamp(steer_mid + (steer_mid - steer), -p.driver.max_steer, p.driver.max_steer)
-            _u1, v1, _c1, _s1 = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
-                                                      steer_end, geo_steer, p.ride.steer_geometry)
+            cs_end, sn_end = tyre.turned(cs_w, sn_w, steer_end - steer_mid)
+            _u1, v1 = tyre.patch_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, cs_end, sn_end)
             sy_end, share = tyre.relax(sy, sy_start, -v1 / d_new, u_mean, p.tyre.relaxation_length, dt)
             ky_v *= share
         chassis.end_of_step_forces(p.chassis, s.chassis, kx * ((omega * p.tyre.radius - u_new) / d_new - sx),
                                    ky * (sy_end - sy), kx / d_new, ky_v, cs_w, sn_w, mass, dt)
-        if relaxing:  # the lag carried to the next step: relaxed towards the corrected end's slip
-            _u, v_end, _c, _s = tyre.wheel_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate,
-                                                      steer_end, geo_steer, p.ride.steer_geometry)
-            s.tyre.slip_y, _share = tyre.relax(sy, sy_start, -v_end / d_new, u_mean, p.tyre.relaxation_length, dt)
+        if relaxing:  # the lag carried to the next step: relaxed towards the corrected end's slip (the lag
+            # is linear in the end's slip: ``share`` of its change)
+            _u, v_end = tyre.patch_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, cs_end,
+                                              sn_end)
+            s.tyre.slip_y = sy_end + share * ((v1 - v_end) / d_new)
     else:
         omega *= 0.0
 

@@ -104,8 +104,17 @@ def grip_line(vehicle) -> tuple[float, float, float, float]:
 @ti.func
 def wheel_velocities(cp: ti.template(), vx, vy, yaw_rate, steer, extra, per_wheel):
     """Contact-patch velocity (u, v) of each wheel in its own frame, and the wheel frames' cos/sin (vec4
-    each). The fronts steer by ``steer``; with ``per_wheel`` (a runtime switch) every wheel also by its
-    own ``extra`` angle (vec4: toe, roll and bump steer), else the rears run straight."""
+    each): ``patch_velocities`` in the ``wheel_frames`` of this steer."""
+    cs_w, sn_w = wheel_frames(steer, extra, per_wheel)
+    u, v = patch_velocities(cp, vx, vy, yaw_rate, cs_w, sn_w)
+    return u, v, cs_w, sn_w
+
+
+@ti.func
+def wheel_frames(steer, extra, per_wheel):
+    """The wheel frames' cos/sin (vec4 each). The fronts steer by ``steer``; with ``per_wheel`` (a
+    runtime switch) every wheel also by its own ``extra`` angle (vec4: toe, roll and bump steer), else
+    the rears run straight."""
     s_st, c_st = sincos(steer)
     cs_w = ti.Vector([c_st, c_st, 1.0, 1.0])
     sn_w = ti.Vector([s_st, s_st, 0.0, 0.0])
@@ -114,9 +123,26 @@ def wheel_velocities(cp: ti.template(), vx, vy, yaw_rate, steer, extra, per_whee
             sn, cs = sincos(extra[w] + (steer if w < 2 else 0.0))
             cs_w[w] = cs
             sn_w[w] = sn
+    return cs_w, sn_w
+
+
+@ti.func
+def turned(cs_w, sn_w, delta):
+    """The wheel frames (cos/sin, vec4 each) with the fronts steered on by ``delta`` (the rears as they
+    are): one sine and cosine however many wheels steer."""
+    sd, cd = sincos(delta)
+    c = ti.Vector([cd, cd, 1.0, 1.0])
+    sn = ti.Vector([sd, sd, 0.0, 0.0])
+    return cs_w * c - sn_w * sn, sn_w * c + cs_w * sn
+
+
+@ti.func
+def patch_velocities(cp: ti.template(), vx, vy, yaw_rate, cs_w, sn_w):
+    """Contact-patch velocity (u, v) of each wheel in its own frame (cos/sin cs_w, sn_w) from the body's
+    planar motion."""
     u_b = vx - yaw_rate * cp.corner_y
     v_b = vy + yaw_rate * cp.corner_x
-    return u_b * cs_w + v_b * sn_w, -u_b * sn_w + v_b * cs_w, cs_w, sn_w
+    return u_b * cs_w + v_b * sn_w, -u_b * sn_w + v_b * cs_w
 
 
 @ti.func
