@@ -158,8 +158,7 @@ class NumpyBench:
 
     def _limited(self, target, model, max_slip, aggression, longitudinal, watched, omega0, per_pedal, u_new, sy):
         """The pedal p in [0, target] with p = slip_limit(target, slip(p)), slip(p) the worst watched
-        wheel's slip at the end of the step: bisection (as many halvings as the kernel), on the vehicles
-        whose limiter acts."""
+        wheel's slip at the end of the step: the kernel's ITP solve, on the vehicles whose limiter acts."""
         R = self.p.tyre.radius
 
         def slip(pedal, rows):
@@ -172,17 +171,39 @@ class NumpyBench:
 
         out = _clamp(target, 0.0, 1.0)
         every = slice(None)
-        active = (model != SlipLimiter.off) & (out > 0.0) & (slip(out, every) > max_slip)
-        rows = np.flatnonzero(active[:, 0])
+        active = (model != SlipLimiter.off) & (out > 0.0)
+        yb = out - self._slip_limit(out, slip(out, every), model, max_slip, aggression)
+        rows = np.flatnonzero((active & (yb > 0.0))[:, 0])
         if rows.size:
             top, m, k, a = out[rows], model[rows], max_slip[rows], aggression[rows]
-            lo, hi = np.zeros_like(top), top
-            for _ in range(LIMITER_BISECTIONS):
-                mid = 0.5 * (lo + hi)
-                over = mid > self._slip_limit(top, slip(mid, rows), m, k, a)
-                lo, hi = np.where(over, lo, mid), np.where(over, mid, hi)
+            h = lambda x, r: x - self._slip_limit(top[r], slip(x, rows[r]), m[r], k[r], a[r])  # noqa: E731
+            lo, hi, y_hi = np.zeros_like(top), top.copy(), yb[rows]
+            y_lo = h(lo, slice(None))
+            result = np.where(y_lo >= 0.0, 0.0, 0.5 * (lo + hi))
+            eps, k1, radius = top / 2 ** (LIMITER_BISECTIONS + 1), 0.2 / top, top.copy()
+            going = y_lo < 0.0  # ITP (as the kernel) on the rows not yet within 2 eps
+            for _ in range(LIMITER_BISECTIONS + 2):
+                if not going.any():
+                    break
+                g = np.flatnonzero(going[:, 0])
+                a_, b_, ya, yb_ = lo[g], hi[g], y_lo[g], y_hi[g]
+                mid, r = 0.5 * (a_ + b_), radius[g] - 0.5 * (b_ - a_)
+                x_f = (yb_ * a_ - ya * b_) / (yb_ - ya)
+                sigma = np.where(mid >= x_f, 1.0, -1.0)
+                delta = k1[g] * (b_ - a_) ** 2
+                x_t = np.where(delta <= np.abs(mid - x_f), x_f + sigma * delta, mid)
+                x = np.where(np.abs(x_t - mid) <= r, x_t, mid - sigma * r)
+                radius[g] *= 0.5
+                y = h(x, g)
+                up, down = y > 0.0, y < 0.0
+                lo[g] = np.where(down | ~up, x, a_)
+                hi[g] = np.where(up | ~down, x, b_)
+                y_lo[g] = np.where(down, y, ya)
+                y_hi[g] = np.where(up, y, yb_)
+                result[g] = 0.5 * (lo[g] + hi[g])
+                going[g] = hi[g] - lo[g] > 2.0 * eps[g]
             out = out.copy()
-            out[rows] = 0.5 * (lo + hi)
+            out[rows] = result
         return out
 
     def _ride(self, contact, zr, zr_dot, f_body, m_sprung, dt):

@@ -21,7 +21,7 @@ from .maths import DEG, TO_DEG, V_LOW, atan, atan2, clamp, sincos, wrap_angle
 from .path import finish_station, point, stations_ahead
 
 N_SECTORS = 32  # sectors a manoeuvre may have (the schema's limit)
-LIMITER_BISECTIONS = 12  # the limited pedal to 1/4096 of its target
+LIMITER_BISECTIONS = 12  # the limited pedal within 1/8192 of its target (the bisection's 12 halvings)
 
 PARAMS = Group("driver", [
     integer("tc_model", "-", "traction control: SlipLimiter exponential, linear or off"),
@@ -150,23 +150,67 @@ def end_slip_deg(pedal, omega0, per_pedal, radius, u_new, slip_y, watched, longi
 def limited_pedal(target, model, max_slip_deg, aggression, longitudinal, watched, omega0, per_pedal, radius,
                   u_new, slip_y):
     """A slip limiter that watches the slip the step ends on: the pedal p in [0, target] with
-    ``p = slip_limit(target, slip(p))`` (``end_slip_deg``), found by bisection. Against the slip at the
-    start of the step this takes the step's delay out of the loop: the wheels settle within a few
-    milliseconds, and a limiter one step behind them hunts and holds a slip that depends on dt. The
-    same limiter as ``slip_limit`` as dt -> 0."""
-    out = clamp(target, 0.0, 1.0)
-    if model != SlipLimiter.off and out > 0.0:
-        if end_slip_deg(out, omega0, per_pedal, radius, u_new, slip_y, watched, longitudinal) > max_slip_deg:
-            lo = 0.0
-            hi = out
-            for _ in range(LIMITER_BISECTIONS):
-                mid = 0.5 * (lo + hi)
-                slip = end_slip_deg(mid, omega0, per_pedal, radius, u_new, slip_y, watched, longitudinal)
-                if mid > slip_limit(out, slip, model, max_slip_deg, aggression):
-                    hi = mid
-                else:
-                    lo = mid
-            out = 0.5 * (lo + hi)
+    ``p = slip_limit(target, slip(p))`` (``end_slip_deg``). Against the slip at the start of the step
+    this takes the step's delay out of the loop: the wheels settle within a few milliseconds, and a
+    limiter one step behind them hunts and holds a slip that depends on dt. The same limiter as
+    ``slip_limit`` as dt -> 0.
+
+    The root of ``h(p) = p - slip_limit(target, slip(p))`` (continuous, negative at 0 and, where the
+    limiter acts, positive at the target) by the ITP method (Oliveira and Takahashi, ACM TOMS 47(1),
+    2020): a regula falsi step, truncated towards the midpoint and projected into a shrinking
+    interval about it, so it ends within target / 2^(LIMITER_BISECTIONS + 1) of the root in at most
+    one evaluation more than the bisection of [0, target] to that width, and in a few where h is
+    smooth. One loop holds the single evaluation (one compiled copy of the end-slip model): first at
+    the target (does the limiter act?), then at 0, then the ITP points."""
+    top = clamp(target, 0.0, 1.0)
+    out = top
+    if model != SlipLimiter.off and top > 0.0:
+        eps = top / (1 << (LIMITER_BISECTIONS + 1))  # half the width the bisection would end on
+        k1 = 0.2 / top  # ITP's truncation k1 (b - a)^2 (k2 = 2); its projection radius halves each step
+        a = 0.0
+        b = top
+        ya = 0.0
+        yb = 0.0
+        radius_j = top  # eps 2^(n_max - j), n_max = LIMITER_BISECTIONS + 1 (n0 = 1)
+        j = -2
+        while j <= LIMITER_BISECTIONS + 1:  # a runtime loop (ITP needs at most n_max steps); it ends at a break
+            x = top
+            if j == -1:
+                x = 0.0
+            elif j >= 0:
+                mid = 0.5 * (a + b)
+                r = radius_j - 0.5 * (b - a)
+                x_f = (yb * a - ya * b) / (yb - ya)
+                sigma = ti.select(mid >= x_f, 1.0, -1.0)
+                delta = k1 * (b - a) * (b - a)
+                x_t = ti.select(delta <= ti.abs(mid - x_f), x_f + sigma * delta, mid)
+                x = ti.select(ti.abs(x_t - mid) <= r, x_t, mid - sigma * r)
+                radius_j *= 0.5
+            y = x - slip_limit(top, end_slip_deg(x, omega0, per_pedal, radius, u_new, slip_y, watched, longitudinal),
+                               model, max_slip_deg, aggression)
+            if j == -2:
+                yb = y
+                if y <= 0.0:  # within the limit at the target: the pedal stays
+                    break
+            elif j == -1:
+                ya = y
+                if y >= 0.0:  # the limit wants no pedal at all
+                    out = 0.0
+                    break
+            elif y > 0.0:
+                b = x
+                yb = y
+            elif y < 0.0:
+                a = x
+                ya = y
+            else:
+                a = x
+                b = x
+            j += 1
+            if j >= 0:
+                out = 0.5 * (a + b)
+                if b - a <= 2.0 * eps:
+                    break
     return out
 
 
