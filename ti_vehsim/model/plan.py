@@ -148,13 +148,16 @@ def axles(p: ti.template(), v, ax, kappa, scale):
     ri = ti.max(0.5 * fr - (1.0 - pl.roll_share_front) * m * ay * h / t_r, 0.0)
     g = pl.grip
     fx_f = _peak(g[0], g[1], ff - fi, scale) + _peak(g[0], g[1], fi, scale)
-    fy_f = _peak(g[2], g[3], ff - fi, scale) + _peak(g[2], g[3], fi, scale)
     fx_r = _peak(g[0], g[1], fr - ri, scale) + _peak(g[0], g[1], ri, scale)
-    fy_r = _peak(g[2], g[3], fr - ri, scale) + _peak(g[2], g[3], ri, scale)
-    thrust_f = 0.0
-    thrust_r = 0.0
+    fz = ti.Vector([fi, ff - fi, ri, fr - ri])  # FL, FR, RL, RR in a left turn: the right wheels outer
+    peak_y = ti.Vector([_peak(g[2], g[3], fz[w], scale) for w in ti.static(range(4))])
+    thrust = 0.0 * fz
     if camber_on(p):
-        fy_f, thrust_f, fy_r, thrust_r = _cambered(p, v2, ay, ti.Vector([fi, ff - fi, ri, fr - ri]), scale)
+        peak_y, thrust = _cambered(p, v2, ay, fz, peak_y, scale)
+    fy_f = peak_y[1] + peak_y[0]
+    fy_r = peak_y[3] + peak_y[2]
+    thrust_f = thrust[0] + thrust[1]
+    thrust_r = thrust[2] + thrust[3]
     inv_cos, _sin = steer_terms(p, kappa)
     uf = ti.abs(m * ay * b / L * inv_cos - thrust_f) / ti.max(fy_f, 1e-9)
     ur = ti.abs(m * ay * a / L - thrust_r) / ti.max(fy_r, 1e-9)
@@ -170,20 +173,18 @@ def camber_on(p: ti.template()):
 
 
 @ti.func
-def _cambered(p: ti.template(), v2, ay, fz, scale):
-    """Each axle's peak lateral force from slip and its camber thrust in a steady left turn at ay
-    (speed^2 v2; fz: the loads FL, FR, RL, RR, the right wheels outer): the body rolled by
-    ``roll_gradient`` ay, the axles compressed by their downforce, each wheel's inclination
-    (``ride.lean``) scaling its peak slip force and adding its thrust (``tyre.camber_terms``), both
-    scaled by the plan's share of the grip. Returns (peak_f, thrust_f, peak_r, thrust_r)."""
-    rp, g = p.ride, p.plan.grip
+def _cambered(p: ti.template(), v2, ay, fz, peak_y, scale):
+    """Each wheel's peak lateral force from slip and its camber thrust (vec4s) in a steady left turn at
+    ay (speed^2 v2; fz: the loads FL, FR, RL, RR, the right wheels outer; peak_y: their peak lateral
+    forces upright): the body rolled by ``roll_gradient`` ay, the axles compressed by their downforce,
+    each wheel's inclination (``ride.lean``) scaling its peak slip force and adding its thrust
+    (``tyre.camber_terms``), the thrust scaled, as the peaks are, by the plan's share of the grip."""
+    rp = p.ride
     squash = ti.Vector([p.aero.downforce_front, p.aero.downforce_front, p.aero.downforce_rear,
                         p.aero.downforce_rear]) * v2 / (2.0 * rp.spring_rate)
     gamma = ride.lean(rp, squash, p.plan.roll_gradient * ay)
     grip, thrust = tyre.camber_terms(p.tyre, fz, gamma)
-    peak = ti.Vector([_peak(g[2], g[3], fz[w], scale) for w in ti.static(range(4))]) * grip
-    thrust *= scale
-    return peak[0] + peak[1], thrust[0] + thrust[1], peak[2] + peak[3], thrust[2] + thrust[3]
+    return peak_y * grip, thrust * scale
 
 
 @ti.func
