@@ -257,11 +257,9 @@ class NumpyBench:
         # tyres
         zero = np.zeros_like(cs.vx)
 
-        def wheel_u(vx, vy, r, steer):
-            st = np.concatenate([steer, steer, zero, zero], axis=1)
-            c, sn = np.cos(st), np.sin(st)
+        def wheel_u(vx, vy, r, c, sn):  # contact-patch velocities in the wheel frames (cos c, sin sn)
             u_b, v_b = vx - r * cp.corner_y, vy + r * cp.corner_x
-            return u_b * c + v_b * sn, -u_b * sn + v_b * c, c, sn
+            return u_b * c + v_b * sn, -u_b * sn + v_b * c
 
         # driver's steer first (it needs no tyre quantity): pure pursuit of the path, counter-steer
         # damping; the tyres see the road-wheel angle of the middle of the step
@@ -281,7 +279,9 @@ class NumpyBench:
         steer = s.driver.steer + _clamp(target - s.driver.steer, -step_max, step_max)
         steer_mid = _clamp(steer + 0.5 * (steer - s.driver.steer), -dp.max_steer, dp.max_steer)
         # tyres
-        u_w, v_w, cs_w, sn_w = wheel_u(cs.vx, cs.vy, cs.yaw_rate, steer_mid)
+        wheel_steer = np.concatenate([steer_mid, steer_mid, zero, zero], axis=1)
+        cs_w, sn_w = np.cos(wheel_steer), np.sin(wheel_steer)
+        u_w, v_w = wheel_u(cs.vx, cs.vy, cs.yaw_rate, cs_w, sn_w)
         wr = s.wheels.omega * tp.radius
         d = np.maximum(np.maximum(np.abs(wr), np.abs(u_w)), V_LOW)
         sx, sy = (wr - u_w) / d, -v_w / d
@@ -311,7 +311,7 @@ class NumpyBench:
         cs.yaw, cs.yaw_carry = _kahan(cs.yaw, cs.yaw_carry, 2.0 * h)
         cs.distance, cs.distance_carry = _kahan(cs.distance, cs.distance_carry, 0.5 * dt * (
             np.sqrt(vx0 * vx0 + vy0 * vy0) + np.sqrt(cs.vx * cs.vx + cs.vy * cs.vy)))
-        u_new, v_new = wheel_u(cs.vx, cs.vy, cs.yaw_rate, steer_mid)[:2]
+        u_new, v_new = wheel_u(cs.vx, cs.vy, cs.yaw_rate, cs_w, sn_w)
         # powertrain and the wheels' response over the step: g = dt / (I (1 + eps)) per N m, the open
         # differential's carrier (engine and gearbox inertia) on the mean driven-wheel speed, implicitly
         R, omega = tp.radius, s.wheels.omega
@@ -329,7 +329,7 @@ class NumpyBench:
         n = pp.n_driven
         k = carrier / (n * dt)
 
-        def share(delta):  # the driven wheels' change once the carrier's inertia acts on their mean
+        def carrier_share(delta):  # the driven wheels' change once the carrier's inertia acts on their mean
             return delta - pp.driven * (g * (k * _sum4(delta * pp.driven) / n / (1.0 + k * _sum4(g * pp.driven) / n)))
 
         # traction control and anti-lock on the slip the step ends on: the wheels' speeds with no pedal
@@ -337,11 +337,11 @@ class NumpyBench:
         w_old = _sum4(omega * pp.driven) / n
         du = (u_new - u_w) / R
         free0 = omega + du + g * (-R * fx_w - np.where(omega > 0.0, 1.0, -1.0) * t_rest - inertia * du / dt)
-        omega0 = np.where(carrier > 0.0, w_old + share(free0 - w_old), free0)
+        omega0 = np.where(carrier > 0.0, w_old + carrier_share(free0 - w_old), free0)
         per_th = g * np.where(shifting, 0.0, pp.driven * (full_torque * ratio * pp.efficiency / n))
-        per_th = np.where(carrier > 0.0, share(per_th), per_th)
+        per_th = np.where(carrier > 0.0, carrier_share(per_th), per_th)
         per_br = -np.where(omega >= 0.0, 1.0, -1.0) * g * p.brakes.max_torque
-        per_br = np.where(carrier > 0.0, share(per_br), per_br)
+        per_br = np.where(carrier > 0.0, carrier_share(per_br), per_br)
         throttle = self._limited(throttle_t, dp.tc_model, dp.tc_max_slip, dp.tc_aggression, dp.tc_longitudinal,
                                  pp.driven, omega0 + per_br * _clamp(brake_t, 0.0, 1.0), per_th, u_new, sy)
         brake = self._limited(brake_t, dp.abs_model, dp.abs_max_slip, dp.abs_aggression, dp.abs_longitudinal,
@@ -360,7 +360,7 @@ class NumpyBench:
         away = (u_new + sl + (dt * f_free - sgn0 * dsl - du) / (1.0 + eps)) / R
         stopped = np.where(dt * np.abs(f_free) > dsl, np.where(away * sgn0 <= 0.0, 0.0, away), 0.0)
         free = np.where(omega != 0.0, rolling, stopped)
-        moved = w_old + share(free - w_old)
+        moved = w_old + carrier_share(free - w_old)
         omega = np.where(carrier > 0.0, np.where(moved * omega < 0.0, 0.0, moved), free)
         # the tyres' forces at the end of the step back to the chassis (trapezoid), linearly implicit
         d_new = np.maximum(np.maximum(np.abs(omega * R), np.abs(u_new)), V_LOW)
