@@ -32,10 +32,14 @@ def vec(n: int) -> tuple[str, int]:
     return ("vec", int(n))
 
 
+_NUMBERS = frozenset((float, int, np.float64))
+
+
 def host_vector(*values) -> np.ndarray:
     """A vector parameter's host value from its entries: shape (k,) from numbers, (n, k) where some
     entries are arrays over n lanes (a sweep converts a chunk of vehicles at once)."""
-    if all(np.ndim(v) == 0 for v in values):
+    # one car's numbers are told by their type first (np.ndim costs ~2 us a value, a whole batch's rows)
+    if all(type(v) in _NUMBERS for v in values) or all(np.ndim(v) == 0 for v in values):
         return np.array(values)
     return np.stack(np.broadcast_arrays(*values), axis=-1)
 

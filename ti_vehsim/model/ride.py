@@ -116,6 +116,8 @@ def params(vehicle, scene) -> dict:
 def any_nonzero(*values):
     """1 where any of the values is not zero, else 0 (per lane where they are arrays over lanes): a
     runtime switch, so that a car without the feature pays nothing for it."""
+    if all(type(v) is float or type(v) is int for v in values):  # one car's numbers, without numpy's overhead
+        return int(any(v != 0.0 for v in values))
     on = np.any(np.stack(np.broadcast_arrays(*(np.not_equal(v, 0.0) for v in values))), axis=0)
     return int(on) if np.ndim(on) == 0 else on.astype(int)
 
