@@ -35,11 +35,16 @@ def vec(n: int) -> tuple[str, int]:
 _NUMBERS = frozenset((float, int, np.float64))
 
 
+def plain_numbers(values) -> bool:
+    """Whether every value is a Python or numpy float or an int (one car's numbers, not arrays over
+    lanes): told by type, as np.ndim costs ~2 us a value, about 140 times a car."""
+    return all(type(v) in _NUMBERS for v in values)
+
+
 def host_vector(*values) -> np.ndarray:
     """A vector parameter's host value from its entries: shape (k,) from numbers, (n, k) where some
     entries are arrays over n lanes (a sweep converts a chunk of vehicles at once)."""
-    # one car's numbers are told by their type first (np.ndim costs ~2 us a value, a whole batch's rows)
-    if all(type(v) in _NUMBERS for v in values) or all(np.ndim(v) == 0 for v in values):
+    if plain_numbers(values) or all(np.ndim(v) == 0 for v in values):
         return np.array(values)
     return np.stack(np.broadcast_arrays(*values), axis=-1)
 

@@ -29,7 +29,7 @@ import numpy as np
 import taichi as ti
 
 from .chassis import corners
-from .declare import Group, channel, host_vector, integer, real, wheel_channel, wheels
+from .declare import Group, channel, host_vector, integer, plain_numbers, real, wheel_channel, wheels
 from .maths import G
 
 PARAMS = Group("ride", [
@@ -116,7 +116,7 @@ def params(vehicle, scene) -> dict:
 def any_nonzero(*values):
     """1 where any of the values is not zero, else 0 (per lane where they are arrays over lanes): a
     runtime switch, so that a car without the feature pays nothing for it."""
-    if all(type(v) is float or type(v) is int for v in values):  # one car's numbers, without numpy's overhead
+    if plain_numbers(values):
         return int(any(v != 0.0 for v in values))
     on = np.any(np.stack(np.broadcast_arrays(*(np.not_equal(v, 0.0) for v in values))), axis=0)
     return int(on) if np.ndim(on) == 0 else on.astype(int)
@@ -147,25 +147,29 @@ def roll_gradient(vehicle) -> float:
     forces ``m_s ay b / L`` and ``m_s ay a / L`` through their roll centres (the geometric part rolls
     the body through the tyres' compliance only), and gravity's moment of the rolled body about the
     roll axis. The speed plan's camber in a turn (the unsprung mass at the ground, as in the ride)."""
-    c, s, g = corners(vehicle), vehicle.suspension, vehicle.geometry
-    h, kt, L, a = vehicle.cg.z, vehicle.tyre.vertical_stiffness, g.wheelbase, vehicle.cg.x
+    c, s = corners(vehicle), vehicle.suspension
+    h, L, a = vehicle.cg.z, vehicle.geometry.wheelbase, vehicle.cg.x
     moment, stiffness = 0.0, -c.m_sprung * G * (h - roll_axis_height(vehicle))
-    for axle, t, share in ((s.front, g.track_front, (L - a) / L), (s.rear, g.track_rear, a / L)):
-        ks, kt_axle = axle.spring_rate * t * t / 2.0 + axle.anti_roll_bar, kt * t * t / 2.0
+    for axle, share, (ks, kt_axle) in zip((s.front, s.rear), ((L - a) / L, a / L), axle_roll_rates(vehicle)):
         fs = c.m_sprung * share  # the axle's sprung lateral force per unit ay
         moment = moment + fs * (h - axle.roll_centre_height) + ks * fs * axle.roll_centre_height / (ks + kt_axle)
         stiffness = stiffness + ks * kt_axle / (ks + kt_axle)
     return moment / stiffness
 
 
-def roll_stiffness(vehicle) -> tuple[float, float]:
-    """Front and rear roll stiffness [N m/rad]: each axle's springs (k t^2 / 2) and anti-roll bar, in
-    series with its tyres (k_t t^2 / 2)."""
+def axle_roll_rates(vehicle) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Front and rear (suspension, tyres) roll rates [N m/rad]: each axle's springs (k t^2 / 2) and
+    anti-roll bar, and its tyres (k_t t^2 / 2)."""
     s, kt, g = vehicle.suspension, vehicle.tyre.vertical_stiffness, vehicle.geometry
-    out = []
-    for axle, t in ((s.front, g.track_front), (s.rear, g.track_rear)):
-        out.append(1.0 / (1.0 / (axle.spring_rate * t * t / 2.0 + axle.anti_roll_bar) + 1.0 / (kt * t * t / 2.0)))
-    return out[0], out[1]
+    return tuple((axle.spring_rate * t * t / 2.0 + axle.anti_roll_bar, kt * t * t / 2.0)
+                 for axle, t in ((s.front, g.track_front), (s.rear, g.track_rear)))
+
+
+def roll_stiffness(vehicle) -> tuple[float, float]:
+    """Front and rear roll stiffness [N m/rad]: each axle's suspension in series with its tyres
+    (``axle_roll_rates``)."""
+    (sf, tf), (sr, tr) = axle_roll_rates(vehicle)
+    return 1.0 / (1.0 / sf + 1.0 / tf), 1.0 / (1.0 / sr + 1.0 / tr)
 
 
 def roll_share_front(vehicle) -> float:
