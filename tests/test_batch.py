@@ -10,7 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from ti_vehsim.simulation import simulate
+from ti_vehsim.config.load import ConfigError
+from ti_vehsim.simulation import run_loaded, simulate
+from ti_vehsim.sweep.resources import load_checked
 from conftest import ROOT, SCENES
 
 SCENE = SCENES / "fs_step_steer.yaml"
@@ -38,6 +40,40 @@ def test_alone_equals_inside_a_batch_of_1000_and_order_does_not_matter():
     for j, i in enumerate(perm[:50]):
         for k in KEYS:
             assert shuffled[j].metrics[k] == batch[i].metrics[k]
+
+
+def _metrics_equal(a: dict, b: dict) -> bool:
+    return list(a) == list(b) and all(a[k] == b[k] or (np.isnan(a[k]) and np.isnan(b[k])) for k in a)
+
+
+@pytest.mark.parametrize("scene, vehicle", [("fs_autocross.yaml", None), ("fs_accel_75m.yaml", "vehicles/fs_ev.yaml")])
+def test_untraced_runs_made_ready_as_lanes_equal_each_run_loaded_on_its_own(scene, vehicle):
+    """Untraced, ``simulate`` validates the scene once per group of runs and applies their numbers as
+    arrays over the lanes, as a sweep does. Every field of every result (status, message, each metric
+    in its order, split times, the viewer's geometry, the scene's name) is the one that loading each
+    run on its own gives, and an invalid run raises the error its own loading raises."""
+    sets = [{}, {"vehicle.mass.driver": 95.0, "vehicle.cg.z": 0.31}, {"name": "renamed", "vehicle.aero.cl_area": 2.0},
+            {"dt": 0.002}, {"limits.max_time": 2.0}, {"vehicle.suspension.front.anti_roll_bar": 20000.0}]
+    fast = simulate(SCENES / scene, sets, vehicle=vehicle, traces=False)
+    own = run_loaded(load_checked(SCENES / scene, sets, False, vehicle=vehicle), sets, trace_runs=False)
+    assert [r.status for r in own] == ["ok"] * 4 + ["timeout", "ok"]
+    for a, b in zip(fast, own):
+        assert (a.status, a.message, a.overrides, a.scene, a.sectors_per_lap, a.closed) == \
+            (b.status, b.message, b.overrides, b.scene, b.sectors_per_lap, b.closed)
+        assert _metrics_equal(a.metrics, b.metrics)
+        assert a.geometry == b.geometry and [type(v) for v in a.geometry.values()] == \
+            [type(v) for v in b.geometry.values()]
+        assert (a.splits is None and b.splits is None) or np.array_equal(a.splits, b.splits)
+    assert fast[2].scene == "renamed" and fast[1].geometry["cg_height"] == 0.31
+    for bad in ([{}, {"vehicle.mass.driver": -5.0}, {"vehicle.nope": 1}], [{}, {"vehicle.nope": 1}],
+                [{}, {"vehicle.cg.z": float("nan")}], [{"dt": "x"}]):
+        errors = []
+        for run in (lambda: simulate(SCENES / scene, bad, vehicle=vehicle, traces=False),
+                    lambda: load_checked(SCENES / scene, bad, False, vehicle=vehicle)):
+            with pytest.raises(ConfigError) as exc:
+                run()
+            errors.append(str(exc.value))
+        assert errors[0] == errors[1]
 
 
 def test_diverging_vehicles_do_not_touch_the_others():

@@ -16,10 +16,11 @@ import numpy as np
 
 from .config.load import LoadedScene
 from .engine import params as P
+from .engine.params import shared_key, vehicle_geometry
 from .engine.batch import ensure_init, get_batch
 from .engine.layout import PARAM_LAYOUT, PARAM_WIDTH, STATE_LAYOUT, STATE_WIDTH, TRACE_CHANNELS, pack_host
 from .metrics import ALL_METRICS
-from .model import aero, driver, road
+from .model import driver, road
 from .model.codes import STATUS_MESSAGES, STATUS_NAMES, Status
 from .model.path import path_arrays
 
@@ -57,25 +58,6 @@ class RunResult:
             "message": self.message,
             "metrics": {k: (None if not math.isfinite(v) else float(v)) for k, v in self.metrics.items()},
         }
-
-
-def vehicle_geometry(loaded: LoadedScene) -> dict[str, Any]:
-    v = loaded.vehicle
-    kf, kr = aero.axle_downforce(v.aero)
-    return {
-        "wheelbase": v.geometry.wheelbase, "track_front": v.geometry.track_front,
-        "track_rear": v.geometry.track_rear, "cg_to_front_axle": v.cg.x, "cg_height": v.cg.z,
-        "wheel_radius": v.tyre.loaded_radius, "has_downforce": (kf + kr) > 0.0,
-    }
-
-
-def shared_key(loaded: LoadedScene) -> tuple:
-    """What must be equal for two runs to share a batch: everything the batch's shared fields hold
-    (sector program, road, path/track), not what is per vehicle."""
-    sc = loaded.scene
-    road = sc.road.model_dump(exclude={"seed", "height"})
-    track = sc.track.model_dump_json() if sc.track is not None else None
-    return (repr(sc.manoeuvre.model_dump(exclude={"initial_speed"})), repr(road), track)
 
 
 def run_loaded(loaded: Sequence[LoadedScene], overrides: Sequence[Mapping[str, Any]] | None = None, *,
@@ -160,6 +142,23 @@ def run_packed(scene: LoadedScene, params: np.ndarray, state: np.ndarray, max_st
     return [STATUS_NAMES[c] for c in codes], [_message(c, t) for c, t in zip(codes, t_status.tolist())], out
 
 
+def _lane_result(metrics: dict, state: dict, splits: np.ndarray, codes, t_statuses, lane: int, on_track: bool,
+                 path) -> tuple[str, str, dict[str, float], np.ndarray | None]:
+    """One lane's status name, message, metrics and split times from a downloaded batch."""
+    code = codes[lane]
+    t_status = float(t_statuses[lane])
+    m = {k: float(v[lane]) for k, v in metrics.items()}
+    m["event_time"] = t_status if code == Status.OK else float("nan")
+    m["status_time"] = t_status
+    split_times = None
+    if on_track:
+        split_times = splits[lane, : int(state["path"]["next_split"][lane])].astype(np.float64)
+        m.update(lap_metrics(split_times, path))
+    else:
+        m["plan_lap_time"] = float("nan")
+    return STATUS_NAMES[code], _message(code, t_status), m, split_times
+
+
 def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> list[RunResult]:
     first = loaded[0]
     slots = {lane: k for k, lane in enumerate(traced)}
@@ -173,19 +172,8 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
     out = []
     codes, t_statuses = _statuses(state["checks"])
     for lane, ls in enumerate(loaded):
-        code = codes[lane]
-        status = STATUS_NAMES[code]
-        t_status = float(t_statuses[lane])
-        msg = _message(code, t_status)
-        m = {k: float(v[lane]) for k, v in metrics.items()}
-        m["event_time"] = t_status if code == Status.OK else float("nan")
-        m["status_time"] = t_status
-        split_times = None
-        if first.scene.track is not None:
-            split_times = splits[lane, : int(state["path"]["next_split"][lane])].astype(np.float64)
-            m.update(lap_metrics(split_times, path))
-        else:
-            m["plan_lap_time"] = float("nan")
+        status, msg, m, split_times = _lane_result(metrics, state, splits, codes, t_statuses, lane,
+                                                   first.scene.track is not None, path)
         trace = None
         if lane in slots:
             k = int(state["clock"]["n_trace"][lane])
@@ -199,9 +187,44 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
         for k in ALL_METRICS:
             m.setdefault(k, float("nan"))
         plan = plans[lane, : len(path.x)].copy() if (plans is not None and trace is not None) else None
-        out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls), ls.scene.name, plan,
-                             split_times, len(path.sector_bounds) - 1, bool(path.closed)))
+        out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls.vehicle), ls.scene.name,
+                             plan, split_times, len(path.sector_bounds) - 1, bool(path.closed)))
     return out
+
+
+def _run_prepared(prepared, sets: Sequence[Mapping[str, Any]], arch: str, fp: str,
+                  on_progress: Callable[[int, int], None] | None, chunk_steps: int) -> list[RunResult]:
+    """Untraced runs prepared as lanes (``sweep.launch.Preparer``, asked for the geometry): each launch
+    straight from its packed arrays, the runs it could not take loaded on their own; in ``sets``' order."""
+    types = ensure_init(arch, fp)
+    n = len(sets)
+    results: list[RunResult | None] = [None] * n
+    done = 0
+
+    def progress(before: int):
+        return None if on_progress is None else (lambda d, total: on_progress(before + d, n))
+
+    for la in prepared.launches:
+        k = len(la.lanes)
+        batch, path = _launch(la.scene.scene, la.params, la.state, la.max_steps, 0, 0, types, progress(done),
+                              chunk_steps)
+        metrics, state, _, splits = batch.download()
+        codes, t_statuses = _statuses(state["checks"])
+        for lane, pos in enumerate(la.lanes):
+            status, msg, m, split_times = _lane_result(metrics, state, splits, codes, t_statuses, lane,
+                                                       la.scene.scene.track is not None, path)
+            for key in ALL_METRICS:
+                m.setdefault(key, float("nan"))
+            name, geometry = la.described[lane]
+            results[pos] = RunResult(dict(sets[pos]), status, msg, m, None, geometry, name, None, split_times,
+                                     len(path.sector_bounds) - 1, bool(path.closed))
+        done += k
+    if prepared.loaded:
+        alone = run_loaded(prepared.loaded, [sets[pos] for pos in prepared.loaded_lanes], arch=arch, fp=fp,
+                           on_progress=progress(done), chunk_steps=chunk_steps)
+        for pos, r in zip(prepared.loaded_lanes, alone):
+            results[pos] = r
+    return results  # type: ignore[return-value]
 
 
 def lap_metrics(split_times: np.ndarray, path) -> dict[str, float]:
@@ -281,7 +304,11 @@ def simulate(scene: str | Path | Mapping[str, Any],
         sets = [overrides]
     else:
         sets = list(overrides) or [{}]
-    from .sweep.resources import load_checked
+    from .sweep.resources import load_checked, prepare_checked
 
-    loaded = load_checked(scene, sets, traces, fp, vehicle)  # refuses a batch that would not fit in memory
+    if traces is False or (not isinstance(traces, bool) and not len(traces)):
+        # untraced: validated once per scene, the runs' numbers applied as arrays over the lanes
+        prepared = prepare_checked(scene, sets, fp, vehicle)  # refuses a batch that would not fit in memory
+        return _run_prepared(prepared, sets, arch, fp, on_progress, 4000)
+    loaded = load_checked(scene, sets, traces, fp, vehicle)
     return run_loaded(loaded, sets, trace_runs=traces, arch=arch, fp=fp, on_progress=on_progress)

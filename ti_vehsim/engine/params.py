@@ -13,12 +13,12 @@ lane. Three lanes of every vectorised group are checked against the lane-by-lane
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..config.lanes import LaneSet, Opaque
-from ..model import step
+from ..model import aero, step
 from .layout import PARAM_GROUPS, PARAM_LAYOUT, PARAM_WIDTH, STATE_GROUPS, STATE_LAYOUT, STATE_WIDTH, pack_host
 
 _PARAM_SOURCES = tuple((g.name, frozenset(g.names()), step.params if g is step.PARAMS else
@@ -60,6 +60,25 @@ def batch_rows(loaded: Sequence, slot_of) -> tuple[list[dict], list[dict], int]:
         srow.append(initial_state(ls.vehicle, ls.scene))
     max_steps = max(int(math.ceil(ls.scene.limits.max_time / ls.scene.dt)) + 2 for ls in loaded)
     return prow, srow, max_steps
+
+
+def vehicle_geometry(v) -> dict[str, Any]:
+    """What the viewer draws a vehicle spec's car from."""
+    kf, kr = aero.axle_downforce(v.aero)
+    return {
+        "wheelbase": v.geometry.wheelbase, "track_front": v.geometry.track_front,
+        "track_rear": v.geometry.track_rear, "cg_to_front_axle": v.cg.x, "cg_height": v.cg.z,
+        "wheel_radius": v.tyre.loaded_radius, "has_downforce": (kf + kr) > 0.0,
+    }
+
+
+def shared_key(loaded) -> tuple:
+    """What must be equal for two runs to share a batch: everything the batch's shared fields hold
+    (sector program, road, path/track), not what is per vehicle."""
+    sc = loaded.scene
+    road = sc.road.model_dump(exclude={"seed", "height"})
+    track = sc.track.model_dump_json() if sc.track is not None else None
+    return (repr(sc.manoeuvre.model_dump(exclude={"initial_speed"})), repr(road), track)
 
 
 def trace_length(max_steps: int, prow: Sequence[dict]) -> int:

@@ -22,7 +22,7 @@ import numpy as np
 from ..config.lanes import LaneSet, Opaque, leaf
 from ..config.load import ConfigError, LoadedScene, load_scene, parse_path
 
-# scene keys the runs of one batch must share (``simulation.shared_key``), except these
+# scene keys the runs of one batch must share (``engine.params.shared_key``), except these
 _SHARED = ("manoeuvre", "road", "track")
 _PER_LANE = {("manoeuvre", "initial_speed"), ("road", "seed"), ("road", "height")}
 MAX_TEMPLATES = 1024
@@ -41,6 +41,7 @@ class Launch:
     state: np.ndarray
     max_steps: int
     lanes: list[int]
+    described: list[tuple[str, dict]] | None = None  # each lane's scene name and vehicle_geometry, where asked
 
 
 @dataclass
@@ -83,8 +84,13 @@ def _frozen(v: Any) -> tuple:
 class Preparer:
     """Prepares the chunks of one sweep; keeps the templates (and their refusals) between chunks."""
 
-    def __init__(self, scene_files: Sequence[Path]) -> None:
+    def __init__(self, scene_files: Sequence[Path | Any], vehicle: Any = None, geometry: bool = False) -> None:
+        """``scene_files``: scene files (or mappings); ``vehicle``: a vehicle file or mapping instead of
+        theirs (``load_scene``'s); ``geometry``: give each launch its lanes' scene names and
+        ``vehicle_geometry`` (``Launch.described``)."""
         self.files = list(scene_files)
+        self.vehicle = vehicle
+        self.geometry = geometry
         self._templates: dict[tuple, Any] = {}
         self._paths: dict[str, bool] = {}
 
@@ -113,7 +119,7 @@ class Preparer:
         s, _, names = key
         got = None
         try:
-            t = load_scene(self.files[s], other)
+            t = load_scene(self.files[s], other, self.vehicle)
         except ConfigError:
             t = None
         if t is not None and t.scene.response is None:
@@ -127,8 +133,7 @@ class Preparer:
 
     def prepare(self, runs: Sequence[tuple[int, int, dict]]) -> Prepared:
         """``runs``: (position in the chunk, scene index, overrides) of each run to load."""
-        from ..engine.params import lane_matrices
-        from ..simulation import shared_key
+        from ..engine.params import lane_matrices, shared_key, vehicle_geometry
 
         out = Prepared()
         groups: dict[tuple, tuple[dict, list, list]] = {}
@@ -160,15 +165,18 @@ class Preparer:
             except Opaque:
                 alone += members
                 continue
+            described = [(template.scene.name, vehicle_geometry(sub.views(k)[0])) for k in range(sub.n)] \
+                if self.geometry else None
             batches.setdefault(shared_key(template), []).append(
-                (template, params, state, steps, [members[i][0] for i in good]))
+                (template, params, state, steps, [members[i][0] for i in good], described))
         for parts in batches.values():
             out.launches.append(Launch(parts[0][0], np.concatenate([p[1] for p in parts]),
                                        np.concatenate([p[2] for p in parts]), max(p[3] for p in parts),
-                                       [k for p in parts for k in p[4]]))
+                                       [k for p in parts for k in p[4]],
+                                       [g for p in parts for g in p[5]] if self.geometry else None))
         for k, s, ov in sorted(alone, key=lambda r: r[0]):
             try:
-                ls = load_scene(self.files[s], ov)
+                ls = load_scene(self.files[s], ov, self.vehicle)
             except ConfigError as exc:
                 out.invalid[k] = one_line(exc)
                 continue

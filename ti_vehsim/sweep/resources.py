@@ -176,6 +176,13 @@ def check_fits(need: Need, budget: int, what: str, advice: str) -> None:
                             f"more than the {fmt_bytes(budget)} this process may use; {advice}")
 
 
+def _simulate_refusal(n: int) -> tuple[str, str]:
+    what = f"simulating {n} run{'s' if n != 1 else ''} in one batch"
+    advice = ("simulate fewer at once (a sweep cuts its runs into batches that fit), record fewer traces, "
+              "or raise TI_VEHSIM_MEMORY_LIMIT")
+    return what, advice
+
+
 def load_checked(scene, sets: Sequence[Mapping[str, Any]], traced_runs: Sequence[int] | bool,
                  fp: str = "f32", vehicle=None) -> list[LoadedScene]:
     """Load ``scene`` once per override set for ``simulate``, refusing up front (ResourceError, with
@@ -184,9 +191,7 @@ def load_checked(scene, sets: Sequence[Mapping[str, Any]], traced_runs: Sequence
     from ..config.load import load_scene
 
     budget = budget_bytes()
-    what = f"simulating {len(sets)} run{'s' if len(sets) != 1 else ''} in one batch"
-    advice = ("simulate fewer at once (a sweep cuts its runs into batches that fit), record fewer traces, "
-              "or raise TI_VEHSIM_MEMORY_LIMIT")
+    what, advice = _simulate_refusal(len(sets))
     first = load_scene(scene, sets[0], vehicle)
     if traced_runs is True:
         n_traced = len(sets)
@@ -200,6 +205,24 @@ def load_checked(scene, sets: Sequence[Mapping[str, Any]], traced_runs: Sequence
     loaded = [first] + [load_scene(scene, o, vehicle) for o in sets[1:]]
     check_fits(runs_need(loaded, traced_runs, fp), budget, what, advice)
     return loaded
+
+
+def prepare_checked(scene, sets: Sequence[Mapping[str, Any]], fp: str = "f32", vehicle=None):
+    """``load_checked`` for untraced runs, made ready as a sweep's are (``sweep.launch.Preparer``:
+    the scene validated once per group of runs, their numbers checked and applied as arrays over
+    the lanes): the same refusals, and an invalid run raises the ConfigError its own loading does."""
+    from ..config.load import load_scene
+    from .launch import Preparer
+
+    budget = budget_bytes()
+    what, advice = _simulate_refusal(len(sets))
+    first = load_scene(scene, sets[0], vehicle)
+    check_fits(launch_need(len(sets), first, fp, n_traced=len(sets) if traced(first) else 0), budget, what, advice)
+    prepared = Preparer([scene], vehicle, geometry=True).prepare([(k, 0, ov) for k, ov in enumerate(sets)])
+    if prepared.invalid:
+        load_scene(scene, sets[min(prepared.invalid)], vehicle)  # raises that run's own error
+    check_fits(runs_need(prepared.scenes(), False, fp), budget, what, advice)
+    return prepared
 
 
 # --------------------------------------------------------------------------------------------
