@@ -104,9 +104,11 @@ def test_a_bad_override_gets_the_message_of_its_full_validation(bad):
 
 def test_random_overrides_in_and_out_of_bounds_are_judged_as_by_full_validation():
     rng = np.random.default_rng(11)
-    paths = sorted(RANGES) + ["vehicle.powertrain.downshift_target_rpm", "limits.max_speed", "vehicle.cg.y"]
+    rc = ["vehicle.suspension.front.roll_centre_height", "vehicle.suspension.rear.roll_centre_height"]
+    paths = sorted(RANGES) + ["vehicle.powertrain.downshift_target_rpm", "limits.max_speed", "vehicle.cg.y"] + rc
     wide = {**RANGES, "vehicle.powertrain.downshift_target_rpm": (10000.0, 13000.0), "limits.max_speed": (1.0, 20.0),
-            "vehicle.cg.y": (-0.7, 0.7), "vehicle.cg.x": (0.2, 2.0), "dt": (0.0, 0.03)}
+            "vehicle.cg.y": (-0.7, 0.7), "vehicle.cg.x": (0.2, 2.0), "dt": (0.0, 0.03),
+            **{p: (0.0, 0.4) for p in rc}}
     sets = []
     for _ in range(300):
         ov = {}
@@ -127,6 +129,34 @@ def test_random_overrides_in_and_out_of_bounds_are_judged_as_by_full_validation(
     for la in prep.launches:
         params, state, steps = _old(ACCEL, [sets[k] for k in la.lanes])
         assert _bits(la.params) == _bits(params) and _bits(la.state) == _bits(state) and la.max_steps == steps
+
+
+def test_the_vehicles_checks_across_fields_judge_every_lane_at_once_as_full_validation_does():
+    """``VehicleSpec``'s CG and roll-centre checks run once over the chunk's arrays
+    (``schema.cross_checks``): on and either side of each boundary (cg.x at the wheelbase, |cg.y| at
+    half the narrower track, a roll centre at the CG height) each lane is refused exactly when its
+    own validation refuses it, with that validation's message."""
+    L, half = 1.53, 0.5 * min(1.22, 1.20)
+    near = [-1e-9, 0.0, 1e-9]
+    sets = [{"vehicle.cg.x": L + d} for d in near]
+    sets += [{"vehicle.cg.y": sign * (half + d)} for d in near for sign in (1.0, -1.0)]
+    sets += [{"vehicle.geometry.track_rear": 2.0 * (0.02 + d), "vehicle.cg.y": 0.02} for d in near]
+    sets += [{f"vehicle.suspension.{axle}.roll_centre_height": 0.29 + d} for d in near for axle in ("front", "rear")]
+    sets += [{"vehicle.suspension.rear.roll_centre_height": 0.1, "vehicle.cg.z": 0.1 + d} for d in near]
+    sets += [{"vehicle.cg.x": L + 0.1, "vehicle.suspension.front.roll_centre_height": 0.5}, {"vehicle.cg.x": 0.8}]
+    prep = Preparer([ACCEL]).prepare([(k, 0, ov) for k, ov in enumerate(sets)])
+    expected = {}
+    for k, ov in enumerate(sets):
+        try:
+            load_scene(ACCEL, ov)
+        except ConfigError as exc:
+            expected[k] = one_line(exc)
+    assert prep.invalid == expected
+    # refused at and beyond each boundary (strict inequalities); the last bad lane fails two checks and
+    # is named by the first
+    assert sorted(expected) == [1, 2, 5, 6, 7, 8, 9, 10, 14, 15, 16, 17, 18, 19, 21]
+    assert "cg.x = 1.6300000000000001 m" in expected[21] and not prep.loaded
+    assert sorted(list(expected) + [k for la in prep.launches for k in la.lanes]) == list(range(len(sets)))
 
 
 def test_a_group_of_runs_with_other_files_or_names_gets_its_own_template(tmp_path):

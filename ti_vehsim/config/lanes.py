@@ -5,7 +5,8 @@ The runs of a sweep chunk mostly differ in a few numbers (a driver mass, a CG he
 overrides) and, per numeric override path, one value per lane. :meth:`LaneSet.check` tells which
 lanes pass exactly the checks that validating each lane's whole scene would make: the field's type
 and bounds (numpy over the column) and the validators of every model along the path (called on a
-view of the lane, only for the validators that read an overridden value). A lane it refuses is
+view of the lane, only for the validators that read an overridden value; a validator made of
+elementwise checks, ``schema.cross_checks``, once on a view over all lanes). A lane it refuses is
 loaded on its own by the caller, so the error message is the full validation's, word for word.
 
 :meth:`LaneSet.views` gives the template's specs with the overridden leaves as arrays over the lanes
@@ -209,13 +210,19 @@ class LaneSet:
                 if key in seen:
                     continue
                 seen.add(key)
-                for run in _validator_calls(cls):
-                    self._replay(run, lf.in_vehicle, parts, ok)
+                for run, lanes_bad in _validator_calls(cls):
+                    self._replay(run, lanes_bad, lf.in_vehicle, parts, ok)
         return ok
 
-    def _replay(self, run, in_vehicle: bool, parts: tuple[str, ...], ok: np.ndarray) -> None:
+    def _replay(self, run, lanes_bad, in_vehicle: bool, parts: tuple[str, ...], ok: np.ndarray) -> None:
         lanes = np.nonzero(ok)[0]
         if not len(lanes):
+            return
+        if lanes_bad is not None:  # elementwise checks: every lane in one call, over the arrays
+            v, s = self.views()
+            with np.errstate(invalid="ignore"):
+                ok &= ~np.broadcast_to(np.asarray(lanes_bad(self.value(v if in_vehicle else s, parts)), dtype=bool),
+                                       ok.shape)
             return
         reads: list = []
         v, s = self.views(int(lanes[0]), reads)
@@ -256,11 +263,13 @@ def _column(lf: Leaf, values: Sequence) -> _Column:
 
 
 def _validator_calls(cls: type[BaseModel]) -> list:
-    """Callables ``run(model_view)`` that replay each "after" validator of the model class."""
+    """(``run(model_view)``, ``lanes_bad``) for each "after" validator of the model class: ``run``
+    replays it on one lane's view; ``lanes_bad(view over lanes)`` says at once which lanes it refuses,
+    where the validator is made of elementwise checks (``schema.cross_checks``), else None."""
     dec = cls.__pydantic_decorators__
     out = []
     for d in dec.model_validators.values():
-        out.append(lambda view, f=d.func: f(view))
+        out.append((lambda view, f=d.func: f(view), getattr(d.func, "lanes_bad", None)))
     names = list(cls.model_fields)
     for d in dec.field_validators.values():
         fields = names if "*" in d.info.fields else list(d.info.fields)
@@ -273,7 +282,7 @@ def _validator_calls(cls: type[BaseModel]) -> list:
                     f(value, _Info({k: getattr(view, k) for k in before}))
                 else:
                     f(value)
-            out.append(run)
+            out.append((run, None))
     return out
 
 

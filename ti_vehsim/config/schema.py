@@ -9,7 +9,9 @@ types and physically impossible values are rejected with a message naming the ke
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Callable, Literal, Optional, Union
+
+import numpy as np
 
 from pydantic import (
     BaseModel,
@@ -39,6 +41,28 @@ MAX_DISTANCE = 1e6  # m: positions and distances a scene names (1000 km)
 MAX_LAPS = 1000
 MAX_TORQUE_POINTS = 32  # the engine's torque table (ti_vehsim.model.powertrain.MAX_TABLE)
 MAX_TIMING_LINES = 128  # sector and lap split times of one run (ti_vehsim.model.path.MAX_SPLITS)
+
+
+def cross_checks(*checks: tuple[Callable[[Any], Any], Callable[[Any], str]]) -> Callable:
+    """An "after" model validator made of checks across fields, each a pair (``bad``, ``message``):
+    ``bad(spec)`` is true where the check fails, ``message(spec)`` is its error. Every ``bad`` is
+    written with elementwise operations (numpy's, no ``and``/``not``/``min``), so it answers for one
+    spec and, as an array, for a spec seen over a sweep chunk's lanes (``config.lanes``), which checks
+    the chunk in one call instead of once per lane; ``lanes_bad`` is that call."""
+    def validate(self):
+        for bad, message in checks:
+            if bad(self):
+                raise ValueError(message(self))
+        return self
+
+    def lanes_bad(view):
+        out = False
+        for bad, _message in checks:
+            out = np.logical_or(out, bad(view))
+        return out
+
+    validate.lanes_bad = lanes_bad
+    return validate
 
 
 def _range(lo: float, hi: float) -> Any:
@@ -462,22 +486,19 @@ class VehicleSpec(Spec):
     aero: AeroSpec
     driver: DriverSpec
 
-    @model_validator(mode="after")
-    def _cg_inside(self) -> "VehicleSpec":
-        L = self.geometry.wheelbase
-        if not self.cg.x < L:
-            raise ValueError(f"cg.x = {self.cg.x} m puts the CG outside the wheelbase (0 < cg.x < {L} m)")
-        half = 0.5 * min(self.geometry.track_front, self.geometry.track_rear)
-        if abs(self.cg.y) >= half:
-            raise ValueError(f"cg.y = {self.cg.y} m is outside the track (|cg.y| < {half} m)")
-        if self.suspension.anti_squat > 0 and self.powertrain.driven_axle == "front":
-            raise ValueError("suspension.anti_squat needs driven rear wheels (driven_axle is front)")
-        for axle in ("front", "rear"):
-            h_rc = getattr(self.suspension, axle).roll_centre_height
-            if h_rc >= self.cg.z:
-                raise ValueError(f"suspension.{axle}.roll_centre_height = {h_rc} m is not below the CG "
-                                 f"(cg.z = {self.cg.z} m)")
-        return self
+    _cg_inside = model_validator(mode="after")(cross_checks(
+        (lambda v: np.logical_not(v.cg.x < v.geometry.wheelbase),
+         lambda v: f"cg.x = {v.cg.x} m puts the CG outside the wheelbase (0 < cg.x < {v.geometry.wheelbase} m)"),
+        (lambda v: np.abs(v.cg.y) >= 0.5 * np.minimum(v.geometry.track_front, v.geometry.track_rear),
+         lambda v: f"cg.y = {v.cg.y} m is outside the track "
+                   f"(|cg.y| < {0.5 * min(v.geometry.track_front, v.geometry.track_rear)} m)"),
+        (lambda v: np.logical_and(v.suspension.anti_squat > 0, v.powertrain.driven_axle == "front"),
+         lambda v: "suspension.anti_squat needs driven rear wheels (driven_axle is front)"),
+        *((lambda v, axle=axle: getattr(v.suspension, axle).roll_centre_height >= v.cg.z,
+           lambda v, axle=axle: f"suspension.{axle}.roll_centre_height = "
+                                f"{getattr(v.suspension, axle).roll_centre_height} m is not below the CG "
+                                f"(cg.z = {v.cg.z} m)") for axle in ("front", "rear")),
+    ))
 
 
 # --------------------------------------------------------------------------------------------
