@@ -3,6 +3,8 @@ and the size limits of a sweep."""
 
 from __future__ import annotations
 
+import gc
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..config.inputs import shown_path
@@ -38,3 +40,18 @@ def key_text(loc: tuple) -> str:
 def error_at(file: Path, lines: dict, loc: tuple, msg: str) -> SweepError:
     """The :class:`SweepError` ``file:line: key: msg`` of the sweep file's key at ``loc``."""
     return SweepError(f"{location(file, lines, loc)}: {key_text(loc)}: {msg}")
+
+
+@contextmanager
+def no_cycle_collection():
+    """Python's cyclic garbage collector paused over a loop that makes many small objects with no
+    cycles (the runs' override dicts: reference counting frees them). Its full collections otherwise
+    walk every object of the process (Taichi's, pandas', ...), about 60 ms each, one every second
+    10 000-run sweep; paused, the loop's objects are freed before any collection would promote them."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..config.lanes import LaneSet, Opaque, leaf
 from ..config.load import ConfigError, LoadedScene, load_scene, parse_path
+from .base import no_cycle_collection
 
 # scene keys the runs of one batch must share (``engine.params.shared_key``), except these
 _SHARED = ("manoeuvre", "road", "track")
@@ -93,24 +94,39 @@ class Preparer:
         self.geometry = geometry
         self._templates: dict[tuple, Any] = {}
         self._paths: dict[str, bool] = {}
+        self._every: dict[tuple, bool] = {}  # override keys -> every one is an array path
+
+    def _array_path(self, path: str) -> bool:
+        ok = self._paths.get(path)
+        if ok is None:
+            try:
+                ok = _array_path(path)
+            except ConfigError:  # a key that is not a path: its run's loading says so
+                ok = False
+            self._paths[path] = ok
+        return ok
 
     def _split(self, s: int, ov: dict) -> tuple[tuple, dict, list]:
+        """(group key, the overrides the template takes, the numbers the lanes take) of one run."""
+        names = tuple(ov)
+        values = list(ov.values())
+        every = self._every.get(names)
+        if every is None:
+            if len(self._every) >= MAX_TEMPLATES:
+                self._every.clear()
+            every = self._every[names] = all(self._array_path(p) for p in names)
+        if every and all(type(v) in (int, float) for v in values):  # the usual run: numbers only
+            return (s, (), names), {}, values
         other: dict = {}
-        names, values = [], []
+        names_, values_ = [], []
         for path, v in ov.items():
-            ok = self._paths.get(path)
-            if ok is None:
-                try:
-                    ok = self._paths[path] = _array_path(path)
-                except ConfigError:  # a key that is not a path: its run's loading says so
-                    ok = False
-            if ok and type(v) in (int, float):
-                names.append(path)
-                values.append(v)
+            if self._array_path(path) and type(v) in (int, float):
+                names_.append(path)
+                values_.append(v)
             else:
                 other[path] = v
-        key = (s, tuple((p, _frozen(v)) for p, v in other.items()), tuple(names))
-        return key, other, values
+        key = (s, tuple((p, _frozen(v)) for p, v in other.items()), tuple(names_))
+        return key, other, values_
 
     def _template(self, key: tuple, other: dict):
         """(template, leaves) of a group, or None where its runs are loaded one by one."""
@@ -131,6 +147,7 @@ class Preparer:
         self._templates[key] = got
         return got
 
+    @no_cycle_collection()
     def prepare(self, runs: Sequence[tuple[int, int, dict]]) -> Prepared:
         """``runs``: (position in the chunk, scene index, overrides) of each run to load."""
         from ..engine.params import lane_matrices, shared_key, vehicle_geometry

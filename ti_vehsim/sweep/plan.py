@@ -25,6 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 import pandas as pd
 
+from .base import no_cycle_collection
 from .design import PointStream, n_points
 from .expr import ExprError
 from .spec import Sweep
@@ -74,6 +75,10 @@ class _Kind:
         self.all_int = True
 
     def add(self, v: Any) -> None:
+        if type(v) is float and v == v:  # the common case, first: a number, not an int
+            self.any = True
+            self.all_bool = self.all_int = False
+            return
         if v is None or (isinstance(v, float) and math.isnan(v)):
             self.missing = True
             return
@@ -143,6 +148,7 @@ class Plan:
         return max(0, -(-(self.n_runs - s) // self.S))
 
     # --- expansion ---------------------------------------------------------------------------------
+    @no_cycle_collection()
     def runs(self, start: int, stop: int) -> Runs:
         """The runs ``start:stop`` (clipped to the plan)."""
         sweep = self.sweep
@@ -224,17 +230,18 @@ class Plan:
     def hash(self) -> str:
         return self.summary.hash
 
+    @no_cycle_collection()
     def _scan(self) -> Summary:
         h = hashlib.sha256()
         kinds = {c: _Kind() for c in self.factor_columns + self.derived_columns}
         n_invalid = 0
         variants: list[Any] = [set() for _ in range(self.S)]
+        encode = json.JSONEncoder(default=repr).encode  # json.dumps(..., default=repr), made once
         for runs in self.blocks():
             for k, rid in enumerate(runs.ids()):
                 ov = runs.overrides[k]
                 problem = runs.problems.get(rid)
-                h.update(json.dumps([rid, runs.scene[k], runs.seed[k], sorted(ov.items()), problem or ""],
-                                    default=repr).encode())
+                h.update(encode([rid, runs.scene[k], runs.seed[k], sorted(ov.items()), problem or ""]).encode())
                 n_invalid += problem is not None
                 for c in self.factor_columns:
                     kinds[c].add(runs.values[k].get(c))
@@ -261,10 +268,15 @@ class Plan:
         with the dtypes of the whole table."""
         ks = list(range(len(runs.point))) if ids is None else [int(i) - runs.start for i in ids]
         names = self.sweep.scene_names
-        std = pd.DataFrame([(runs.start + k, runs.point[k], runs.replicate[k], names[runs.scene[k]], runs.seed[k])
-                            for k in ks], columns=list(STANDARD))
-        std = std.astype({"run_id": "int64", "point": "int64", "replicate": "int64", "seed": "int64"})
-        std["scene"] = std["scene"].astype(object)
+        at = np.asarray(ks, dtype=np.int64)
+
+        def column(values: list) -> np.ndarray:
+            return np.asarray(values, dtype=np.int64)[at] if len(at) else np.zeros(0, dtype=np.int64)
+
+        std = pd.DataFrame({"run_id": runs.start + at, "point": column(runs.point),
+                            "replicate": column(runs.replicate),
+                            "scene": pd.Series([names[runs.scene[k]] for k in ks], dtype=object),
+                            "seed": column(runs.seed)}, columns=list(STANDARD))
         dtypes = self.summary.dtypes
         cols = {c: _series([runs.values[k].get(c) for k in ks], dtypes[c]) for c in self.factor_columns}
         cols.update({c: _series([runs.derived[k].get(c) for k in ks], dtypes[c]) for c in self.derived_columns})
