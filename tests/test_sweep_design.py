@@ -361,3 +361,11 @@ def test_shipped_sweeps_load_and_expand():
     assert (rpm["vehicle.mass.driver"] == 70.0).all()
     mc = load_sweep_file(ROOT / "sweeps" / "fs_tolerances_mc.yaml")
     assert mc.spec.design.method == "monte_carlo" and mc.spec.design.n >= 20000
+
+
+def test_the_plan_hash_of_a_shipped_sweep_is_the_one_earlier_versions_wrote():
+    """A sweep started before an upgrade resumes only if its plan hashes as it did (``--resume``
+    refuses otherwise): the hash of a shipped Monte-Carlo design as the stores of earlier versions
+    hold it (a new numpy stream would change it too, and ``--resume`` says so)."""
+    assert expand_sweep(ROOT / "sweeps" / "bench_accel.yaml", limit=1000).hash == \
+        "bae791138a81f6c6f1b4ef1ee31c7ecfe04b1fe82e4a0cf2223e653a4ad4b6ce"
