@@ -388,33 +388,49 @@ def fill(p: ti.template(), path: ti.template(), lane, scale):
     if not closed:
         v = ti.min(p.run.initial_speed, v)
         path.plan[lane, 0] = v
+    # Each pass's Heun step evaluates the limit at its end's predicted speed vp from the same start
+    # ax0; where the step ends on vp itself (a capped station, or a limit that does not fall), the next
+    # station's first evaluation would repeat it, operation for operation: it is taken over instead.
     ax = 0.0
+    v_end = -1.0  # the last step's predicted end speed, and the limit there (a1)
+    a_end = 0.0
     for j in range(steps):  # forward: accelerate out of every corner (Heun in v^2)
         k = (start + j) % n
         k1 = (k + 1) % n
         kap0 = ti.abs(path.curvature[k])
         kap1 = ti.abs(path.curvature[k1])
         cap = path.plan[lane, k1]
-        ax = ti.max(ax_limit(p, v, kap0, scale, False, drive_accel(p, v) - scrub(p, v, kap0) / mass(p), ax), 0.0)
+        if v == v_end:
+            ax = a_end
+        else:
+            ax = ti.max(ax_limit(p, v, kap0, scale, False, drive_accel(p, v) - scrub(p, v, kap0) / mass(p), ax), 0.0)
         vp = ti.min(ti.sqrt(v * v + 2.0 * ax * ds), cap)
         a1 = ti.max(ax_limit(p, vp, kap1, scale, False, drive_accel(p, vp) - scrub(p, vp, kap1) / mass(p), ax), 0.0)
         a = ti.min(ax, 0.5 * (ax + a1))
         v = ti.min(ti.sqrt(ti.max(v * v + 2.0 * a * ds, 0.0)), cap)
+        v_end = vp
+        a_end = a1
         path.plan[lane, k1] = v
     start_b = k_min if closed else n - 1
     v = path.plan[lane, start_b]
     ax = 0.0
+    v_end = -1.0
     for j in range(steps):  # backward: brake into every corner
         k = (start_b - j + n) % n
         k0 = (k - 1 + n) % n
         kap1 = ti.abs(path.curvature[k])
         kap0 = ti.abs(path.curvature[k0])
         cap = path.plan[lane, k0]
-        ax = ti.min(ax_limit(p, v, kap1, scale, True, 0.0, ax), 0.0)
+        if v == v_end:
+            ax = a_end
+        else:
+            ax = ti.min(ax_limit(p, v, kap1, scale, True, 0.0, ax), 0.0)
         vp = ti.min(ti.sqrt(v * v - 2.0 * ax * ds), cap)
         a0 = ti.min(ax_limit(p, vp, kap0, scale, True, 0.0, ax), 0.0)
         a = ti.max(ax, 0.5 * (ax + a0))
         v = ti.min(ti.sqrt(v * v - 2.0 * a * ds), cap)
+        v_end = vp
+        a_end = a0
         path.plan[lane, k0] = v
     t = 0.0
     for k in range(steps):
