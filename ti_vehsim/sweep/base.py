@@ -45,9 +45,10 @@ def error_at(file: Path, lines: dict, loc: tuple, msg: str) -> SweepError:
 @contextmanager
 def no_cycle_collection():
     """Python's cyclic garbage collector paused over a loop that makes many small objects with no
-    cycles (the runs' override dicts: reference counting frees them). Its full collections otherwise
-    walk every object of the process (Taichi's, pandas', ...), about 60 ms each, one every second
-    10 000-run sweep; paused, the loop's objects are freed before any collection would promote them."""
+    cycles (the runs' override dicts and their validation: reference counting frees them). Its full
+    collections otherwise walk every object of the process (Taichi's, pandas', ...): 60 ms each, one
+    every second 10 000-run sweep in the design's scan; validating 10 000 runs one by one took 2.86 s
+    with them and 2.04 s without. Nested uses are fine; collection resumes when the outermost ends."""
     was = gc.isenabled()
     gc.disable()
     try:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import gc
 import math
 import os
 import platform
@@ -45,6 +44,7 @@ import pandas as pd
 
 from .. import __version__
 from ..config.load import ConfigError
+from .base import no_cycle_collection
 from .launch import Preparer
 from .plan import STANDARD, Plan, Runs
 from .resources import DoesNotFit, ResourceError, budget_bytes, fit_chunk, fmt_bytes, launch_need, path_stations, \
@@ -103,21 +103,6 @@ def _defer_sigint():
         signal.signal(signal.SIGINT, old)
         if got:
             raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def _gc_paused():
-    """No cyclic garbage collection while a chunk's runs are validated: the thousands of small
-    objects each run allocates kept triggering full collections over everything the process holds
-    (Taichi, pandas): 10 000 runs validated in 2.04 s instead of 2.86 s. Memory is
-    freed by reference counting meanwhile; collection resumes after the chunk."""
-    was = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was:
-            gc.enable()
 
 
 @dataclass
@@ -180,7 +165,7 @@ class _Runner:
         runs = chunk.runs
         invalid = {}
         todo = []
-        with _gc_paused():
+        with no_cycle_collection():
             for k, rid in enumerate(chunk.ids):
                 if rid in runs.problems:
                     invalid[k] = runs.problems[rid]
