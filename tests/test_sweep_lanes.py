@@ -102,6 +102,18 @@ def test_a_bad_override_gets_the_message_of_its_full_validation(bad):
     assert not prep.loaded and [la.lanes for la in prep.launches] == [[1, 2]]  # the good ones took the arrays
 
 
+def _prepared_and_alone(sets: list[dict]):
+    """The runs prepared as a chunk, and the error each run's own full validation gives (by position)."""
+    prep = Preparer([ACCEL]).prepare([(k, 0, ov) for k, ov in enumerate(sets)])
+    expected = {}
+    for k, ov in enumerate(sets):
+        try:
+            load_scene(ACCEL, ov)
+        except ConfigError as exc:
+            expected[k] = one_line(exc)
+    return prep, expected
+
+
 def test_random_overrides_in_and_out_of_bounds_are_judged_as_by_full_validation():
     rng = np.random.default_rng(11)
     rc = ["vehicle.suspension.front.roll_centre_height", "vehicle.suspension.rear.roll_centre_height"]
@@ -117,13 +129,7 @@ def test_random_overrides_in_and_out_of_bounds_are_judged_as_by_full_validation(
             v = float(rng.uniform(lo - 0.5 * (hi - lo), hi + 0.5 * (hi - lo)))
             ov[p] = round(v) if rng.random() < 0.2 else v  # an int where a float is expected
         sets.append(ov)
-    prep = Preparer([ACCEL]).prepare([(k, 0, ov) for k, ov in enumerate(sets)])
-    expected = {}
-    for k, ov in enumerate(sets):
-        try:
-            load_scene(ACCEL, ov)
-        except ConfigError as exc:
-            expected[k] = one_line(exc)
+    prep, expected = _prepared_and_alone(sets)
     assert prep.invalid == expected
     assert 50 < len(expected) < 250 and not prep.loaded
     for la in prep.launches:
@@ -144,13 +150,7 @@ def test_the_vehicles_checks_across_fields_judge_every_lane_at_once_as_full_vali
     sets += [{f"vehicle.suspension.{axle}.roll_centre_height": 0.29 + d} for d in near for axle in ("front", "rear")]
     sets += [{"vehicle.suspension.rear.roll_centre_height": 0.1, "vehicle.cg.z": 0.1 + d} for d in near]
     sets += [{"vehicle.cg.x": L + 0.1, "vehicle.suspension.front.roll_centre_height": 0.5}, {"vehicle.cg.x": 0.8}]
-    prep = Preparer([ACCEL]).prepare([(k, 0, ov) for k, ov in enumerate(sets)])
-    expected = {}
-    for k, ov in enumerate(sets):
-        try:
-            load_scene(ACCEL, ov)
-        except ConfigError as exc:
-            expected[k] = one_line(exc)
+    prep, expected = _prepared_and_alone(sets)
     assert prep.invalid == expected
     # refused at and beyond each boundary (strict inequalities); the last bad lane fails two checks and
     # is named by the first
