@@ -260,8 +260,8 @@ def test_iso8608_road_has_its_class_psd_and_depends_only_on_its_seed():
     n, psd = signal.welch(z[len(s) // 10:, 0], fs=1.0 / ds, nperseg=2 ** 15)
     band = (n > 0.05) & (n < 1.0)
     # ISO 8608: Gd(n) = Gd(n0) (n / n0)^-2, class C: Gd(0.1 /m) = 256e-6 m^3; compare the power in the band
-    gd = ISO8608_GD["C"] * (n / 0.1) ** -2.0
-    assert np.trapezoid(psd[band], n[band]) == pytest.approx(np.trapezoid(gd[band], n[band]), rel=0.15)
+    gd = ISO8608_GD["C"] * (n[band] / 0.1) ** -2.0  # the band only: n = 0 has no class value
+    assert np.trapezoid(psd[band], n[band]) == pytest.approx(np.trapezoid(gd, n[band]), rel=0.15)
     assert np.abs(z[:, 0] - z[:, 1]).max() > 1e-3  # left and right tracks differ
     np.testing.assert_allclose(z[30:, 2], np.interp(s[30:] - 1.5, s, z[:, 0]), atol=2e-4)  # rear follows front
     rf2, rp2, _ = _road("fs_accel_75m", {"road.profile": "iso8608", "road.roughness_class": "C", "road.seed": 6})
