@@ -9,6 +9,7 @@ import taichi as ti
 from scipy import signal
 
 from probe import group_field, loaded, store4, vec4, vehicle_groups
+from ti_vehsim.engine.batch import ensure_init
 from ti_vehsim.model import chassis, driver, measure, ride, road
 from ti_vehsim.model.codes import SlipLimiter
 from ti_vehsim.model.maths import G
@@ -229,6 +230,7 @@ def _road(scene, overrides=None):
     from ti_vehsim.model.road import scene_arrays
 
     ls = loaded(scene, overrides)
+    ensure_init("cpu", "f64")  # before the scene's fields (the test may run on its own)
     rf = RoadFields(ti.f64)
     ra = scene_arrays(ls.scene)
     rf.at[None], rf.frequency[None], rf.wavelength[None], rf.ramp[None] = ra["at"], ra["frequency"], ra["wavelength"], ra["ramp"]
