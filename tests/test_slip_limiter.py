@@ -12,6 +12,7 @@ import pytest
 import taichi as ti
 
 from probe import group_field, store4, vec4
+from ti_vehsim.engine.batch import ensure_init
 from ti_vehsim.model import driver, wheels
 from ti_vehsim.model.codes import Differential, SlipLimiter
 
@@ -19,6 +20,12 @@ A = ti.types.ndarray()
 R = 0.23
 REAR = np.array([[0.0, 0.0, 1.0, 1.0]])
 INERTIA = np.array([[0.3, 0.3, 0.35, 0.35]])
+
+
+@pytest.fixture(autouse=True)
+def _f64():
+    """Every kernel here runs in f64: initialised before each test, which may run on its own."""
+    ensure_init("cpu", "f64")
 
 
 @ti.kernel

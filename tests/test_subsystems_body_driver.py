@@ -20,6 +20,12 @@ _RIDE_STATE = ti.types.struct(z=ti.f64, vz=ti.f64, roll=ti.f64, roll_rate=ti.f64
                               zu=ti.types.vector(4, ti.f64), vzu=ti.types.vector(4, ti.f64))
 
 
+@pytest.fixture(autouse=True)
+def _f64():
+    """Every kernel here runs in f64: initialised before each test, which may run on its own."""
+    ensure_init("cpu", "f64")
+
+
 @ti.kernel
 def _ride(cp: ti.template(), rp: ti.template(), heave: ti.f64, roll_m: ti.f64, pitch_m: ti.f64, m_s: ti.f64,
           dt: ti.f64, n: ti.i32, out: A):
@@ -230,7 +236,6 @@ def _road(scene, overrides=None):
     from ti_vehsim.model.road import scene_arrays
 
     ls = loaded(scene, overrides)
-    ensure_init("cpu", "f64")  # before the scene's fields (the test may run on its own)
     rf = RoadFields(ti.f64)
     ra = scene_arrays(ls.scene)
     rf.at[None], rf.frequency[None], rf.wavelength[None], rf.ramp[None] = ra["at"], ra["frequency"], ra["wavelength"], ra["ramp"]

@@ -16,6 +16,12 @@ from ti_vehsim.model.maths import RPM
 A = ti.types.ndarray()
 
 
+@pytest.fixture(autouse=True)
+def _f64():
+    """Every kernel here runs in f64: initialised before each test, which may run on its own."""
+    ensure_init("cpu", "f64")
+
+
 @ti.kernel
 def _tyre_forces(tp: ti.template(), sx: A, sy: A, fz: A, fx: A, fy: A, kx: A, ky: A):
     for i in range(sx.shape[0]):
