@@ -10,6 +10,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 import taichi as ti
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -19,6 +20,12 @@ from taichi.lang.ast import ast_transformer_utils as utils
 from ti_vehsim import taichi_frontend
 from ti_vehsim.engine.batch import ensure_init
 from ti_vehsim.model.maths import atan, clamp, sincos
+
+
+@pytest.fixture(autouse=True)
+def _installed():
+    """The replacements in place (idempotent) for the tests that check them, which may run on their own."""
+    taichi_frontend.install()
 
 
 def test_installed_once_on_taichi_174():
