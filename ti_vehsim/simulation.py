@@ -159,6 +159,12 @@ def _lane_result(metrics: dict, state: dict, splits: np.ndarray, codes, t_status
     return STATUS_NAMES[code], _message(code, t_status), m, split_times
 
 
+def _fill_metrics(m: dict[str, float]) -> None:
+    """Every metric in a result: NaN for those the run does not have, after the ones it has."""
+    for k in ALL_METRICS:
+        m.setdefault(k, float("nan"))
+
+
 def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> list[RunResult]:
     first = loaded[0]
     slots = {lane: k for k, lane in enumerate(traced)}
@@ -184,8 +190,7 @@ def _run_group(loaded, overrides, traced, types, on_progress, chunk_steps) -> li
             trace["gear"] = trace["gear"].round().astype(int)
         if ls.scene.response == "step_steer":
             m.update(step_steer_metrics(trace, ls))
-        for k in ALL_METRICS:
-            m.setdefault(k, float("nan"))
+        _fill_metrics(m)
         plan = plans[lane, : len(path.x)].copy() if (plans is not None and trace is not None) else None
         out.append(RunResult(dict(overrides[lane]), status, msg, m, trace, vehicle_geometry(ls.vehicle), ls.scene.name,
                              plan, split_times, len(path.sector_bounds) - 1, bool(path.closed)))
@@ -213,8 +218,7 @@ def _run_prepared(prepared, sets: Sequence[Mapping[str, Any]], arch: str, fp: st
         for lane, pos in enumerate(la.lanes):
             status, msg, m, split_times = _lane_result(metrics, state, splits, codes, t_statuses, lane,
                                                        la.scene.scene.track is not None, path)
-            for key in ALL_METRICS:
-                m.setdefault(key, float("nan"))
+            _fill_metrics(m)
             name, geometry = la.described[lane]
             results[pos] = RunResult(dict(sets[pos]), status, msg, m, None, geometry, name, None, split_times,
                                      len(path.sector_bounds) - 1, bool(path.closed))

@@ -96,7 +96,8 @@ class Preparer:
         self._paths: dict[str, bool] = {}
         self._every: dict[tuple, bool] = {}  # override keys -> every one is an array path
 
-    def _array_path(self, path: str) -> bool:
+    def _takes_array(self, path: str) -> bool:
+        """Whether the override ``path`` can be a number in an array over the lanes (memoised)."""
         ok = self._paths.get(path)
         if ok is None:
             try:
@@ -114,13 +115,13 @@ class Preparer:
         if every is None:
             if len(self._every) >= MAX_TEMPLATES:
                 self._every.clear()
-            every = self._every[names] = all(self._array_path(p) for p in names)
+            every = self._every[names] = all(self._takes_array(p) for p in names)
         if every and all(type(v) in (int, float) for v in values):  # the usual run: numbers only
             return (s, (), names), {}, values
         other: dict = {}
         names_, values_ = [], []
         for path, v in ov.items():
-            if self._array_path(path) and type(v) in (int, float):
+            if self._takes_array(path) and type(v) in (int, float):
                 names_.append(path)
                 values_.append(v)
             else:
