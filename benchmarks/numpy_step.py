@@ -116,11 +116,15 @@ class NumpyBench:
 
         def magic(x, b, c, d, e):
             bx = b * x
-            return d * np.sin(c * np.arctan(bx - e * (bx - np.arctan(bx))))
+            psi = bx - e * (bx - np.arctan(bx))
+            phi = c * np.arctan(psi)
+            return d * np.sin(phi), d * np.cos(phi) * c * (b - e * (b - b / (1.0 + bx * bx))) / (1.0 + psi * psi)
 
-        fx0 = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
-        fy0 = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
-        return fx0 * sx / se, fy0 * sy / se, fx0 / se, fy0 / se
+        fx0, _ = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
+        fy0, dfy_da = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
+        c2 = (sy / se) ** 2
+        ky = fy0 / se
+        return fx0 * sx / se, fy0 * sy / se, fx0 / se, ky, dfy_da / (1.0 + se * se) * c2 + ky * (1.0 - c2)
 
     def _resistance(self, v):
         p = self.p
@@ -285,7 +289,7 @@ class NumpyBench:
         wr = s.wheels.omega * tp.radius
         d = np.maximum(np.maximum(np.abs(wr), np.abs(u_w)), V_LOW)
         sx, sy = (wr - u_w) / d, -v_w / d
-        fx_w, fy_w, kx, ky = self._forces(sx, sy, fz)
+        fx_w, fy_w, kx, ky, ky_t = self._forces(sx, sy, fz)
         ap = p.aero
         drag = ap.drag_factor * cs.vx * np.abs(cs.vx)
         df_f, df_r = ap.downforce_front * cs.vx * cs.vx, ap.downforce_rear * cs.vx * cs.vx
@@ -364,7 +368,7 @@ class NumpyBench:
         omega = np.where(carrier > 0.0, np.where(moved * omega < 0.0, 0.0, moved), free)
         # the tyres' forces at the end of the step back to the chassis (trapezoid), linearly implicit
         d_new = np.maximum(np.maximum(np.abs(omega * R), np.abs(u_new)), V_LOW)
-        dfx, dfy = kx * ((omega * R - u_new) / d_new - sx), ky * (-v_new / d_new - sy)
+        dfx, dfy = kx * ((omega * R - u_new) / d_new - sx), ky_t * (-v_new / d_new - sy)
         kxu, kyv = kx / d_new, ky / d_new
         dfx_b, dfy_b = dfx * cs_w - dfy * sn_w, dfx * sn_w + dfy * cs_w
         h, hz = 0.5 * dt / mass, 0.5 * dt / cp.yaw_inertia

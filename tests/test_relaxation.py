@@ -106,15 +106,16 @@ def test_relaxation_through_the_car_follows_the_single_track_model_with_lag():
 
 
 def test_the_lags_cost_on_the_autocross_at_the_dt_the_docs_give_for_it_is_that_of_a_fine_step():
-    """MODEL.md and the README tell a team studying the relaxation length on a track to run at 0.25 ms:
-    there the lag's cost (the same car with L = 0.1 m against L = 0, f64) is within 7 % of a 0.0625 ms
-    run's, and slower, as a lag must be; at the scene's own 5 ms it is not (why the docs say so)."""
-    dts = (0.0000625, 0.00025, 0.005)
+    """MODEL.md and the README tell a team studying the relaxation length on a track to run at 1 ms:
+    there the lag's cost (the same car with L = 0.1 m against L = 0, f64) is within 5 % of a 0.0625 ms
+    run's, and slower, as a lag must be; at the scene's own 5 ms it is slower too, but not that close
+    (why the docs say so; with the secant in the lateral trapezoid it was faster, -0.026 s)."""
+    dts = (0.0000625, 0.001, 0.005)
     runs = [{"dt": dt, "vehicle.tyre.relaxation_length": length} for dt in dts for length in (0.0, 0.1)]
     rs = simulate(SCENES / "fs_autocross.yaml", runs, traces=False, fp="f64")
     assert all(r.status == "ok" for r in rs)
     cost = [rs[2 * k + 1].metrics["event_time"] - rs[2 * k].metrics["event_time"] for k in range(len(dts))]
     fine, advised, shipped = cost
     assert fine > 0.02  # a lag of 0.1 m costs some hundredths of a second here
-    assert advised == pytest.approx(fine, rel=0.07)
-    assert abs(shipped - fine) > 0.5 * fine  # the documented limitation, so that a fix is noticed
+    assert advised == pytest.approx(fine, rel=0.05)
+    assert 0.0 < shipped < 0.5 * fine  # the documented limitation, so that a fix is noticed

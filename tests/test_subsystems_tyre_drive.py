@@ -23,19 +23,20 @@ def _f64():
 
 
 @ti.kernel
-def _tyre_forces(tp: ti.template(), sx: A, sy: A, fz: A, fx: A, fy: A, kx: A, ky: A):
+def _tyre_forces(tp: ti.template(), sx: A, sy: A, fz: A, fx: A, fy: A, kx: A, ky: A, ky_t: A):
     for i in range(sx.shape[0]):
-        a, b, c, d = tyre.forces(tp[None], vec4(sx, i), vec4(sy, i), vec4(fz, i))
+        a, b, c, d, e = tyre.forces(tp[None], vec4(sx, i), vec4(sy, i), vec4(fz, i))
         store4(fx, i, a)
         store4(fy, i, b)
         store4(kx, i, c)
         store4(ky, i, d)
+        store4(ky_t, i, e)
 
 
 def forces(tp, sx, sy, fz):
     sx, sy, fz = (np.ascontiguousarray(np.broadcast_to(np.asarray(a, float).reshape(-1, 1), (np.size(sx), 4)))
                   for a in (sx, sy, fz))
-    out = [np.zeros_like(sx) for _ in range(4)]
+    out = [np.zeros_like(sx) for _ in range(5)]
     _tyre_forces(tp, sx, sy, fz, *out)
     return [o[:, 0] for o in out]
 
@@ -55,18 +56,18 @@ def test_magic_formula_cornering_stiffness_and_peak():
     fz = 900.0
     D = g["mu_y"] * _mf_scale(g, fz)
     small = np.array([1e-4, 3e-4, 1e-3])
-    _, fy, _, _ = forces(tp, np.zeros(3), small, np.full(3, fz))
+    _, fy, _, _, _ = forces(tp, np.zeros(3), small, np.full(3, fz))
     np.testing.assert_allclose(fy / small, g["b_y"] * g["c_y"] * D, rtol=2e-3)
     sweep = np.linspace(0.0, 0.6, 6001)
-    _, fy, _, ky = forces(tp, np.zeros_like(sweep), sweep, np.full_like(sweep, fz))
+    _, fy, _, ky, _ = forces(tp, np.zeros_like(sweep), sweep, np.full_like(sweep, fz))
     assert fy.max() == pytest.approx(D, rel=1e-5)
     np.testing.assert_allclose(ky[1:] * sweep[1:], fy[1:], rtol=1e-12)  # the secant: force over slip
     # longitudinal: the same in the slip ratio
     Dx = g["mu_x"] * _mf_scale(g, fz)
-    fx, _, kx, _ = forces(tp, small, np.zeros(3), np.full(3, fz))
+    fx, _, kx, _, _ = forces(tp, small, np.zeros(3), np.full(3, fz))
     np.testing.assert_allclose(fx / small, g["b_x"] * g["c_x"] * Dx, rtol=2e-3)
     np.testing.assert_allclose(kx, fx / small, rtol=1e-12)  # the secant stiffness the wheel solve uses
-    fx, _, _, _ = forces(tp, np.linspace(0, 0.6, 6001), np.zeros(6001), np.full(6001, fz))
+    fx, _, _, _, _ = forces(tp, np.linspace(0, 0.6, 6001), np.zeros(6001), np.full(6001, fz))
     assert fx.max() == pytest.approx(Dx, rel=1e-5)
 
 
@@ -76,7 +77,7 @@ def test_magic_formula_load_sensitivity_and_combined_slip():
     sweep = np.linspace(0, 0.5, 2001)
     peaks = []
     for fz in loads:
-        _, fy, _, _ = forces(tp, np.zeros_like(sweep), sweep, np.full_like(sweep, fz))
+        _, fy, _, _, _ = forces(tp, np.zeros_like(sweep), sweep, np.full_like(sweep, fz))
         peaks.append(fy.max() / fz)
     mu = g["mu_y"] * g["grip_scale"] * (1 + g["load_sensitivity"] * (loads - g["nominal_load"]) / g["nominal_load"])
     np.testing.assert_allclose(peaks, mu, rtol=1e-4)
@@ -86,7 +87,7 @@ def test_magic_formula_load_sensitivity_and_combined_slip():
     rng = np.random.default_rng(3)
     sx, sy = rng.uniform(-0.3, 0.3, 50), rng.uniform(-0.3, 0.3, 50)
     fz = rng.uniform(200, 1500, 50)
-    fx, fy, _, _ = forces(tp, sx, sy, fz)
+    fx, fy, _, _, _ = forces(tp, sx, sy, fz)
     se = np.hypot(sx, sy)
 
     def mf(x, b, c, d, e):
@@ -105,15 +106,41 @@ def test_thesis_fit_is_continuous_and_peaks_at_eight_degrees():
     alpha = np.radians(np.array([4.0, 8.0, 8.25 - 1e-9, 8.25 + 1e-9, 12.5, 40.0]))
     fz = 1500.0
     peak = g["grip_scale"] * (2.9405 * fz - 0.0003 * fz * fz)
-    _, fy, _, _ = forces(tp, np.zeros(6), np.tan(alpha), np.full(6, fz))
+    _, fy, _, _, _ = forces(tp, np.zeros(6), np.tan(alpha), np.full(6, fz))
     shape = fy / peak
     assert shape[1] == pytest.approx(1.0, abs=1e-9)  # 0.25 a - 0.015625 a^2 peaks at 8 deg
     assert shape[2] == pytest.approx(shape[3], abs=5e-5)  # no 15 % step at 8.25 deg (0.99902 meets 0.999)
     assert shape[4] == pytest.approx(0.999 - 0.0181 * (12.5 - 8.25), abs=1e-9)
     assert shape[5] == pytest.approx(g["sliding_ratio"], abs=1e-9)
     # the peak-force fit is held at its maximum (4901 N) instead of falling to zero at 9800 N
-    _, f_big, _, _ = forces(tp, np.zeros(2), np.tan(np.radians([8.0, 8.0])), np.array([4950.0, 9000.0]))
+    _, f_big, _, _, _ = forces(tp, np.zeros(2), np.tan(np.radians([8.0, 8.0])), np.array([4950.0, 9000.0]))
     assert f_big[0] == pytest.approx(f_big[1], rel=1e-12)
+
+
+@pytest.mark.parametrize("scene", ["fs_accel_75m", "thesis_accel_100m"])
+def test_lateral_tangent_is_the_slope_of_the_combined_slip_force(scene):
+    """dFy/dsigma_y at fixed sigma_x, which the trapezoid on the chassis uses, against a central difference
+    of the force itself, over combined slips before and past the peak (Magic Formula and the thesis's
+    fit, away from the fit's kinks); the secant is the slope only in the linear range."""
+    g = vehicle_groups(scene)["tyre"]
+    tp = group_field(tyre.PARAMS, g)
+    rng = np.random.default_rng(7)
+    sx, sy = rng.uniform(-0.25, 0.25, 400), rng.uniform(-0.3, 0.3, 400)
+    fz = rng.uniform(300.0, 1500.0, 400)
+    if scene.startswith("thesis"):  # the fit's kinks: its peak at 8.25 deg and the sliding floor
+        deg = np.degrees(np.arctan(np.hypot(sx, sy)))
+        keep = (np.abs(deg - 8.25) > 0.2) & (0.999 - 0.0181 * (deg - 8.25) > g["sliding_ratio"] + 0.01)
+        sx, sy, fz = sx[keep], sy[keep], fz[keep]
+    h = 1e-6
+    _, f_hi, _, _, _ = forces(tp, sx, sy + h, fz)
+    _, f_lo, _, _, _ = forces(tp, sx, sy - h, fz)
+    _, fy, _, ky, ky_t = forces(tp, sx, sy, fz)
+    slope = (f_hi - f_lo) / (2 * h)
+    np.testing.assert_allclose(ky_t, slope, rtol=1e-5, atol=1e-4 * np.abs(slope).max())
+    assert (ky_t < 0).any() and (ky_t > 0).any()  # past the peak the force falls with slip
+    small = np.array([1e-5, 1e-4])
+    _, _, _, ky, ky_t = forces(tp, np.zeros(2), small, np.full(2, 900.0))
+    np.testing.assert_allclose(ky_t, ky, rtol=1e-3)  # the linear range: tangent and secant agree
 
 
 @ti.kernel

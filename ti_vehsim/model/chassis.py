@@ -6,8 +6,9 @@ geometry and static loads every other subsystem starts from.
 integrated to second order with one evaluation of the tyre forces a step (``planar_step``): the
 body-frame rotation terms (r vy, -r vx) by the implicit midpoint rule with the mean of the old and new
 yaw rates (a Cayley rotation: exact in speed), the tyre forces as the mean of those at the start and
-the end of the step (``end_of_step_forces``: the end's from the new slips and the tyre's secant
-stiffnesses), positions, heading and distance by the
+the end of the step (``end_of_step_forces``: the end's from the new slips, the longitudinal through
+the tyre's secant stiffness, as the wheel step has it, the lateral through its tangent), positions,
+heading and distance by the
 trapezoid rule (the mean body velocity turned through the heading of the middle of the step);
 m = dry mass + fuel.
 """
@@ -165,10 +166,12 @@ def planar_step(cp: ti.template(), cs: ti.template(), fx_body, fy_body, drag, ma
 def end_of_step_forces(cp: ti.template(), cs: ti.template(), dfx_w, dfy_w, kx_u, ky_v, cs_w, sn_w, mass, dt):
     """Second half of the trapezoid on the tyre forces: ``dfx_w``, ``dfy_w`` (vec4, wheel frame) are how
     much each tyre's longitudinal and lateral force changed over the step (the new slips times the
-    tyre's secant stiffnesses); half of each, turned into the body frame, acts on the velocities and the
-    yaw rate over the step. Linearly implicit in those changes, one axis at a time (``kx_u``, ``ky_v``:
-    each tyre's dFx/du and dFy/dv, N s/m), as the change itself lowers the slip: with stiff tyres at
-    walking pace an explicit half step would overshoot and can hold the car still."""
+    tyre's stiffnesses: the longitudinal secant, the lateral tangent); half of each, turned into the
+    body frame, acts on the velocities and the yaw rate over the step. Linearly implicit in those
+    changes, one axis at a time (``kx_u``, ``ky_v``: each tyre's secant dFx/du and dFy/dv, N s/m), as
+    the change itself lowers the slip: with stiff tyres at walking pace an explicit half step would
+    overshoot and can hold the car still. The secants there keep the divisor above 1 (a tangent turns
+    negative past the force's peak); what they change is of third order in dt."""
     h = 0.5 * dt / mass
     hz = 0.5 * dt / cp.yaw_inertia
     dfx_b, dfy_b = to_body(dfx_w, dfy_w, cs_w, sn_w)

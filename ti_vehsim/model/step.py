@@ -103,7 +103,7 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         _u0, v0 = tyre.patch_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, cs0, sn0)
         sy_start = -v0 / tyre.slip_speed(s.wheels.omega, u_w, p.tyre.radius)
         sy = s.tyre.slip_y
-    fx_w, fy_w, kx, ky = tyre.forces(p.tyre, sx, sy, fz)
+    fx_w, fy_w, kx, ky, ky_t = tyre.forces(p.tyre, sx, sy, fz)
     if p.tyre.camber_stiffness > 0.0 or p.tyre.camber_grip_loss > 0.0:  # runtime: no camber, no cost
         fy_w = tyre.camber(p.tyre, fy_w, fz, ride.inclination(p.chassis, p.ride, s.ride))
     if held:
@@ -165,7 +165,7 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
     t_friction = t_brake + t_rest
 
     # 7. wheel spin, against the ground's motion at the end of the step; then the differential; the
-    # tyres' forces at the end of the step (new slips, secant stiffnesses) back to the chassis
+    # tyres' forces at the end of the step (new slips; the longitudinal secant, the lateral tangent) back to the chassis
     omega = s.wheels.omega
     if not held:
         free = wheels.spin_step(omega, u_w, u_new, kx, fx_w, t_drive, t_friction, inertia, p.tyre.radius, dt)
@@ -186,7 +186,7 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
             sy_end, share = tyre.relax(sy, sy_start, -v1 / d_new, u_mean, p.tyre.relaxation_length, dt)
             ky_v *= share
         chassis.end_of_step_forces(p.chassis, s.chassis, kx * ((omega * p.tyre.radius - u_new) / d_new - sx),
-                                   ky * (sy_end - sy), kx / d_new, ky_v, cs_w, sn_w, mass, dt)
+                                   ky_t * (sy_end - sy), kx / d_new, ky_v, cs_w, sn_w, mass, dt)
         if relaxing:  # the lag carried to the next step: relaxed towards the corrected end's slip (the lag
             # is linear in the end's slip: ``share`` of its change)
             _u, v_end = tyre.patch_velocities(p.chassis, s.chassis.vx, s.chassis.vy, s.chassis.yaw_rate, cs_end,

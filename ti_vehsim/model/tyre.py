@@ -213,9 +213,13 @@ def camber_terms(tp: ti.template(), fz, gamma):
 
 @ti.func
 def thesis_shape(alpha_deg, sliding_ratio):
-    """Erwood's normalised force vs slip angle (deg, >= 0; vec4), made continuous at 8.25 deg (MODEL.md)."""
+    """Erwood's normalised force vs slip angle (deg, >= 0; vec4), made continuous at 8.25 deg (MODEL.md),
+    and its slope per degree."""
     f = 0.25 * alpha_deg - 0.015625 * alpha_deg * alpha_deg
-    return ti.select(alpha_deg > 8.25, ti.max(0.999 - 0.0181 * (alpha_deg - 8.25), sliding_ratio), f)
+    tail = 0.999 - 0.0181 * (alpha_deg - 8.25)
+    above = alpha_deg > 8.25
+    return (ti.select(above, ti.max(tail, sliding_ratio), f),
+            ti.select(above, ti.select(tail > sliding_ratio, -0.0181, 0.0), 0.25 - 0.03125 * alpha_deg))
 
 
 @ti.func
@@ -227,15 +231,25 @@ def thesis_peak(fz, grip_scale):
 
 @ti.func
 def magic(x, b, c, d, e):
+    """The Magic Formula ``D sin(C atan(B x - E (B x - atan(B x))))`` and its slope d/dx."""
     bx = b * x
-    sn, _ = sincos(c * atan(bx - e * (bx - atan(bx))))
-    return d * sn
+    psi = bx - e * (bx - atan(bx))
+    sn, cs = sincos(c * atan(psi))
+    return d * sn, d * cs * c * (b - e * (b - b / (1.0 + bx * bx))) / (1.0 + psi * psi)
 
 
 @ti.func
 def forces(tp: ti.template(), sx, sy, fz):
-    """Wheel-frame forces (vec4 fx, vec4 fy) and the secant stiffnesses dFx/dsigma_x and dFy/dsigma_y
-    (vec4 each: the force over the slip, at the combined slip).
+    """Wheel-frame forces (vec4 fx, vec4 fy), the secant stiffnesses dFx/dsigma_x and dFy/dsigma_y (vec4
+    each: the force over the slip, at the combined slip), and the lateral force's tangent dFy/dsigma_y at
+    fixed sigma_x (vec4).
+
+    The secants are what the implicit steps lean on (positive, so no step they damp can overshoot);
+    the tangent is how the lateral force really changes with its slip, which the trapezoid on the
+    chassis needs: at the limit the force barely grows with slip, and its secant would have it grow
+    in proportion (a first-order error in the step, largest where the slip moves fastest). With
+    Fy = F0(sigma) sigma_y / sigma, dFy/dsigma_y = F0'(sigma) c^2 + (F0 / sigma)(1 - c^2),
+    c = sigma_y / sigma.
 
     The four wheels are evaluated as vectors, branch-free (the tyre model is one switch per vehicle).
     Below sigma = 1e-4 the curves are linear to within 1e-8: their secant is used there, so the force
@@ -244,12 +258,19 @@ def forces(tp: ti.template(), sx, sy, fz):
     alpha = atan(se)  # both models need it
     fx0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     fy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
+    dfy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])  # dF0y/dsigma
     if tp.model == TyreModel.thesis_hoosier:
-        fx0 = thesis_peak(fz, tp.grip_scale) * thesis_shape(alpha * TO_DEG, tp.sliding_ratio)
+        peak = thesis_peak(fz, tp.grip_scale)
+        shape, slope = thesis_shape(alpha * TO_DEG, tp.sliding_ratio)
+        fx0 = peak * shape
         fy0 = fx0
+        dfy0 = peak * slope * TO_DEG / (1.0 + se * se)
     else:
         dfz = (fz - tp.nominal_load) / tp.nominal_load
         scale = ti.max(1.0 + tp.load_sensitivity * dfz, 0.1) * fz * tp.grip_scale
-        fx0 = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
-        fy0 = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
-    return fx0 * sx / se, fy0 * sy / se, fx0 / se, fy0 / se
+        fx0, _ = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
+        fy0, dfy_da = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
+        dfy0 = dfy_da / (1.0 + se * se)
+    c2 = (sy / se) * (sy / se)
+    ky = fy0 / se
+    return fx0 * sx / se, fy0 * sy / se, fx0 / se, ky, dfy0 * c2 + ky * (1.0 - c2)
