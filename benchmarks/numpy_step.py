@@ -123,8 +123,8 @@ class NumpyBench:
         fx0, _ = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
         fy0, dfy_da = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
         c2 = (sy / se) ** 2
-        ky = fy0 / se
-        return fx0 * sx / se, fy0 * sy / se, fx0 / se, ky, dfy_da / (1.0 + se * se) * c2 + ky * (1.0 - c2)
+        kx, ky = fx0 / se, fy0 / se
+        return kx * sx, ky * sy, kx, ky, dfy_da / (1.0 + se * se) * c2 + ky * (1.0 - c2)
 
     def _resistance(self, v):
         p = self.p

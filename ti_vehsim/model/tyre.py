@@ -231,11 +231,13 @@ def thesis_peak(fz, grip_scale):
 
 @ti.func
 def magic(x, b, c, d, e):
-    """The Magic Formula ``D sin(C atan(B x - E (B x - atan(B x))))`` and its slope d/dx."""
+    """The Magic Formula ``D sin(C atan(B x - E (B x - atan(B x))))``, and the numerator and denominator
+    of its slope d/dx, ``D C B cos(..) (1 + (1 - E) B^2 x^2) / ((1 + B^2 x^2)(1 + psi^2))`` (psi the
+    argument of the outer atan): a caller with a chain-rule factor divides once."""
     bx = b * x
     psi = bx - e * (bx - atan(bx))
     sn, cs = sincos(c * atan(psi))
-    return d * sn, d * cs * c * (b - e * (b - b / (1.0 + bx * bx))) / (1.0 + psi * psi)
+    return d * sn, d * cs * c * b * (1.0 + (1.0 - e) * bx * bx), (1.0 + bx * bx) * (1.0 + psi * psi)
 
 
 @ti.func
@@ -258,7 +260,7 @@ def forces(tp: ti.template(), sx, sy, fz):
     alpha = atan(se)  # both models need it
     fx0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
     fy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])
-    dfy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])  # dF0y/dsigma
+    dfy0 = ti.Vector([0.0, 0.0, 0.0, 0.0])  # dF0y/dsigma (d alpha / d sigma = 1 / (1 + sigma^2))
     if tp.model == TyreModel.thesis_hoosier:
         peak = thesis_peak(fz, tp.grip_scale)
         shape, slope = thesis_shape(alpha * TO_DEG, tp.sliding_ratio)
@@ -268,9 +270,11 @@ def forces(tp: ti.template(), sx, sy, fz):
     else:
         dfz = (fz - tp.nominal_load) / tp.nominal_load
         scale = ti.max(1.0 + tp.load_sensitivity * dfz, 0.1) * fz * tp.grip_scale
-        fx0, _ = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
-        fy0, dfy_da = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
-        dfy0 = dfy_da / (1.0 + se * se)
-    c2 = (sy / se) * (sy / se)
-    ky = fy0 / se
-    return fx0 * sx / se, fy0 * sy / se, fx0 / se, ky, dfy0 * c2 + ky * (1.0 - c2)
+        fx0, _n, _d = magic(se, tp.b_x, tp.c_x, tp.mu_x * scale, tp.e_x)
+        fy0, num, den = magic(alpha, tp.b_y, tp.c_y, tp.mu_y * scale, tp.e_y)
+        dfy0 = num / (den * (1.0 + se * se))
+    inv = 1.0 / se  # one division for the direction and both secants
+    c = sy * inv
+    ky = fy0 * inv
+    kx = fx0 * inv
+    return kx * sx, ky * sy, kx, ky, dfy0 * (c * c) + ky * (1.0 - c * c)
