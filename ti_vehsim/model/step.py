@@ -105,7 +105,10 @@ def step(p: ti.template(), s: ti.template(), sectors: ti.template(), course: ti.
         sy = s.tyre.slip_y
     fx_w, fy_w, kx, ky, ky_t = tyre.forces(p.tyre, sx, sy, fz)
     if p.tyre.camber_stiffness > 0.0 or p.tyre.camber_grip_loss > 0.0:  # runtime: no camber, no cost
-        fy_w = tyre.camber(p.tyre, fy_w, fz, ride.inclination(p.chassis, p.ride, s.ride))
+        grip, thrust = tyre.camber_terms(p.tyre, fz, ride.inclination(p.chassis, p.ride, s.ride))
+        fy_w = fy_w * grip + thrust
+        ky *= grip  # the slip stiffnesses of the force the chassis feels
+        ky_t *= grip
     if held:
         fx_w *= 0.0
         fy_w *= 0.0

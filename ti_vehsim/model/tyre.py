@@ -24,7 +24,7 @@ integrated exactly for the kinematic slip going linearly from the step's start t
 Camber (optional, ``camber_stiffness`` or ``camber_grip_loss`` > 0): a wheel inclined by gamma to the
 road pushes towards the side its top leans to, ``Fy += k_gamma Fz gamma`` (the Magic Formula's
 vertical shift S_Vy = p_Vy3 Fz gamma, Pacejka ch. 4.3.2), and its lateral force is scaled by
-``1 - p gamma^2`` (the Magic Formula's D_y (1 - p_Dy3 gamma^2)); ``camber``.
+``1 - p gamma^2`` (the Magic Formula's D_y (1 - p_Dy3 gamma^2)); ``camber_terms``.
 """
 
 import taichi as ti
@@ -197,17 +197,10 @@ def relax(lagged, start, end, u, length, dt):
 
 
 @ti.func
-def camber(tp: ti.template(), fy, fz, gamma):
-    """Lateral force (vec4, wheel frame) with the camber terms: the grip change and the camber thrust,
-    gamma = inclination to the road, top leaning to the wheel's +y."""
-    grip, thrust = camber_terms(tp, fz, gamma)
-    return fy * grip + thrust
-
-
-@ti.func
 def camber_terms(tp: ti.template(), fz, gamma):
-    """The camber terms at load fz and inclination gamma: the factor on the slip force, 1 - p gamma^2,
-    and the camber thrust k Fz gamma (towards the side the top leans to)."""
+    """The camber terms at load fz and inclination gamma (to the road, top leaning to the wheel's +y):
+    the factor on the slip force, 1 - p gamma^2, and the camber thrust k Fz gamma (towards the side the
+    top leans to); the lateral force is ``Fy grip + thrust``, so its slip stiffnesses scale by grip."""
     return 1.0 - tp.camber_grip_loss * gamma * gamma, tp.camber_stiffness * fz * gamma
 
 
