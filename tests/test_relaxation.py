@@ -109,13 +109,19 @@ def test_the_lags_cost_on_the_autocross_at_the_dt_the_docs_give_for_it_is_that_o
     """MODEL.md and the README tell a team studying the relaxation length on a track to run at 1 ms:
     there the lag's cost (the same car with L = 0.1 m against L = 0, f64) is within 5 % of a 0.0625 ms
     run's, and slower, as a lag must be; at the scene's own 5 ms it is slower too, but not that close
-    (why the docs say so; with the secant in the lateral trapezoid it was faster, -0.026 s)."""
-    dts = (0.0000625, 0.001, 0.005)
-    runs = [{"dt": dt, "vehicle.tyre.relaxation_length": length} for dt in dts for length in (0.0, 0.1)]
+    (why the docs say so; with the secant in the lateral trapezoid it was faster, -0.026 s). At both,
+    a longer lag costs more (0.1, 0.2, 0.3 m)."""
+    fine_dt, lengths = 0.0000625, (0.0, 0.1, 0.2, 0.3)
+    runs = [{"dt": fine_dt, "vehicle.tyre.relaxation_length": length} for length in lengths[:2]]
+    runs += [{"dt": dt, "vehicle.tyre.relaxation_length": length} for dt in (0.001, 0.005) for length in lengths]
     rs = simulate(SCENES / "fs_autocross.yaml", runs, traces=False, fp="f64")
     assert all(r.status == "ok" for r in rs)
-    cost = [rs[2 * k + 1].metrics["event_time"] - rs[2 * k].metrics["event_time"] for k in range(len(dts))]
-    fine, advised, shipped = cost
+    t = [r.metrics["event_time"] for r in rs]
+    fine = t[1] - t[0]
+    advised = [x - t[2] for x in t[3:6]]
+    shipped = [x - t[6] for x in t[7:10]]
     assert fine > 0.02  # a lag of 0.1 m costs some hundredths of a second here
-    assert advised == pytest.approx(fine, rel=0.05)
-    assert 0.0 < shipped < 0.5 * fine  # the documented limitation, so that a fix is noticed
+    assert advised[0] == pytest.approx(fine, rel=0.05)
+    assert 0.0 < shipped[0] < 0.5 * fine  # the documented limitation, so that a fix is noticed
+    for cost in (advised, shipped):
+        assert cost[0] < cost[1] < cost[2], cost
