@@ -6,6 +6,7 @@ about the time the car takes to roll it and changes no steady state."""
 import numpy as np
 import pytest
 import taichi as ti
+import yaml
 
 from probe import store4, vec4
 from single_track import single_track_yaw, yaw_response
@@ -13,6 +14,9 @@ from ti_vehsim.config.load import load_scene
 from ti_vehsim.engine.batch import ensure_init
 from ti_vehsim.model import tyre
 from ti_vehsim.simulation import simulate
+from ti_vehsim.sweep.runner import run_sweep
+from ti_vehsim.sweep.spec import load_sweep_file
+from ti_vehsim.sweep.store import StoreWarning
 from conftest import SCENES
 
 A = ti.types.ndarray()
@@ -125,3 +129,35 @@ def test_the_lags_cost_on_the_autocross_at_the_dt_the_docs_give_for_it_is_that_o
     assert 0.0 < shipped[0] < 0.5 * fine  # the documented limitation, so that a fix is noticed
     for cost in (advised, shipped):
         assert cost[0] < cost[1] < cost[2], cost
+
+
+def _lag_sweep(tmp_path, *extra):
+    doc = {"name": "lag", "scenes": [str(SCENES / "fs_autocross.yaml"), str(SCENES / "fs_step_steer.yaml"),
+                                     str(SCENES / "fs_accel_75m.yaml")],
+           "factors": [{"path": "vehicle.tyre.relaxation_length", "name": "relax", "levels": [0.0, 0.1]}, *extra],
+           "metrics": ["event_time"]}
+    path = tmp_path / f"lag{len(list(tmp_path.iterdir()))}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def test_a_sweep_of_the_relaxation_length_on_a_track_is_warned_where_its_step_is_too_coarse(tmp_path):
+    """The lag's cost is what such a sweep asks for, and the scenes' dt does not resolve it on a track
+    with corners (above): the sweep says so, naming the factor, the scene and the step, once it
+    starts. Not on the step steer (open loop, second order) nor on the straight acceleration run, nor
+    once the sweep asks for 1 ms, nor for a lag that does not vary."""
+    notes = load_sweep_file(_lag_sweep(tmp_path)).step_notes()
+    assert len(notes) == 1 and "'relax'" in notes[0] and "fs_autocross" in notes[0] and "5 ms" in notes[0]
+    assert "levels: [0.001]" in notes[0] and "\n" not in notes[0]
+    assert load_sweep_file(_lag_sweep(tmp_path, {"path": "dt", "levels": [0.001]})).step_notes() == []
+    coarse = load_sweep_file(_lag_sweep(tmp_path, {"path": "dt", "levels": [0.001, 0.002]})).step_notes()
+    assert len(coarse) == 1 and "2 ms" in coarse[0]
+    one = _lag_sweep(tmp_path)
+    doc = yaml.safe_load(one.read_text())
+    doc["factors"][0]["levels"] = [0.1]
+    one.write_text(yaml.safe_dump(doc))
+    assert load_sweep_file(one).step_notes() == []
+    with pytest.warns(StoreWarning, match="fs_autocross at dt = 5 ms"):
+        run_sweep(_lag_sweep(tmp_path), tmp_path / "out", limit=1)
+    manifest = yaml.safe_load((tmp_path / "out" / "manifest.json").read_text())
+    assert any("relaxation_length" in n for n in manifest["notes"])

@@ -330,6 +330,40 @@ class Sweep:
             self._nominal_cache[key] = nominal_value(self.bases[scene_index], parse_path(path))
         return self._nominal_cache[key]
 
+    def step_notes(self) -> list[str]:
+        """Warnings for a design difference the scenes' time step does not resolve: a tyre lag's cost on
+        a track with corners is a third of its value at 5 ms for 0.1 m, within 2 % at 1 ms (MODEL.md,
+        "Tyre relaxation length"), and a sweep of the relaxation length is asking for that cost."""
+        lag = [f for f in self.factors if f.path == LAG_PATH and (f.levels is None or len(f.levels) > 1)]
+        if not lag:
+            return []
+        if any(d.path == "dt" for d in self.spec.derived):
+            return []
+        dt = next((f for f in self.factors if f.path == "dt"), None)
+        given = None  # the largest dt the sweep's own dt factor asks for
+        if dt is not None:
+            numbers = [float(v) for v in (dt.levels or []) if isinstance(v, (int, float)) and not isinstance(v, bool)]
+            given = max(numbers) if numbers else dt.bounds[1] if dt.bounds is not None else None
+            if given is None:  # a distribution of steps: not judged here
+                return []
+        notes = []
+        for base in self.bases:
+            track = base.scene.track
+            if track is None or not any(track.geometry().curvature != 0.0):
+                continue
+            worst = base.scene.dt if given is None else given
+            if worst <= LAG_DT:
+                continue
+            notes.append(f"factor '{lag[0].name or lag[0].path}' varies {LAG_PATH} on {base.scene.name} at dt = "
+                         f"{worst * 1e3:g} ms, where a tyre lag's cost is under-resolved (0.1 m at 5 ms: a third "
+                         f"of it); add the factor {{path: dt, levels: [{LAG_DT:g}]}} (MODEL.md, 'Tyre relaxation "
+                         "length')")
+        return notes
+
+
+LAG_PATH = "vehicle.tyre.relaxation_length"
+LAG_DT = 0.001  # s: the step at which a tyre lag's cost on the autocross is within 2 % of a fine step's
+
 
 def file_hash(path: Path) -> str:
     h = hashlib.sha256()
