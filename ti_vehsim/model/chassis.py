@@ -8,9 +8,8 @@ body-frame rotation terms (r vy, -r vx) by the implicit midpoint rule with the m
 yaw rates (a Cayley rotation: exact in speed), the tyre forces as the mean of those at the start and
 the end of the step (``end_of_step_forces``: the end's from the new slips, the longitudinal through
 the tyre's secant stiffness, as the wheel step has it, the lateral through its tangent), positions,
-heading and distance by the
-trapezoid rule (the mean body velocity turned through the heading of the middle of the step);
-m = dry mass + fuel.
+heading and distance by the trapezoid rule (the mean body velocity turned through the heading of the
+middle of the step); m = dry mass + fuel.
 """
 
 
