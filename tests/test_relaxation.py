@@ -13,6 +13,8 @@ from single_track import single_track_yaw, yaw_response
 from ti_vehsim.config.load import load_scene
 from ti_vehsim.engine.batch import ensure_init
 from ti_vehsim.model import tyre
+from ti_vehsim.report import compute_tables
+from ti_vehsim.report.stats import load_sweep
 from ti_vehsim.simulation import simulate
 from ti_vehsim.sweep.runner import run_sweep
 from ti_vehsim.sweep.spec import load_sweep_file
@@ -160,4 +162,6 @@ def test_a_sweep_of_the_relaxation_length_on_a_track_is_warned_where_its_step_is
     with pytest.warns(StoreWarning, match="fs_autocross at dt = 5 ms"):
         run_sweep(_lag_sweep(tmp_path), tmp_path / "out", limit=1)
     manifest = yaml.safe_load((tmp_path / "out" / "manifest.json").read_text())
-    assert any("relaxation_length" in n for n in manifest["notes"])
+    assert manifest["step_notes"] == notes
+    tables = compute_tables(load_sweep(tmp_path / "out"))
+    assert notes[0] in list(tables["notes"]["note"])  # the report says it too

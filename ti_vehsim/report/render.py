@@ -182,6 +182,8 @@ def compute_tables(sweep: S.Sweep, compare: S.Sweep | None = None, *,
     empty = [m for m, g in rel.groupby("metric", sort=False) if (g["status"] == "no data").all()]
     if empty:  # a metric a scene does not produce (skidpad_time off the skidpad) needs no note
         notes.append("No ok run has a value of: " + ", ".join(empty) + ".")
+    warned = sweep.manifest.get("step_notes")  # what the sweep warned of as it started
+    notes += [str(n) for n in warned] if isinstance(warned, list) else []
     sc = SC.from_manifest(sweep.manifest, sweep.scenes, list(df.columns), scoring)  # all recorded metrics
     head = _headlines(sweep, shown, lower_is_better, sc)
     t["headline"] = pd.DataFrame({"scene": list(head), "metric": list(head.values())})

@@ -393,6 +393,7 @@ def _manifest(sweep: Sweep, plan: Plan, arch: str, fp: str, limit, requested: in
         "fp": fp,
         "scheduler": scheduler,
         "notes": [],
+        "step_notes": sweep.step_notes(),
     }
 
 
@@ -494,10 +495,8 @@ def _session(sweep, plan, store, out, resume, arch, fp, limit, scheduler, reques
     else:
         def warn(note: str) -> None:
             warnings.warn(note, StoreWarning, stacklevel=4)
-    for note in sweep.step_notes():
+    for note in sweep.step_notes():  # also in the manifest (``step_notes``), for the report
         warn(note)
-        if not resume:
-            manifest["notes"].append(f"{_now()}: {note}")
     checked = _take_stock(store, manifest, plan, sweep, columns, warn) if resume else None
     done = checked.done if checked is not None else np.zeros(plan.n_runs, dtype=bool)
     manifest["timings"]["expand_s"] += t_expand
