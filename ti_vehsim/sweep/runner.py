@@ -495,7 +495,9 @@ def _session(sweep, plan, store, out, resume, arch, fp, limit, scheduler, reques
     else:
         def warn(note: str) -> None:
             warnings.warn(note, StoreWarning, stacklevel=4)
-    for note in sweep.step_notes():  # also in the manifest (``step_notes``), for the report
+    if resume:  # the sweep file is the one the manifest was made from (checked): its notes again
+        manifest["step_notes"] = sweep.step_notes()
+    for note in manifest["step_notes"]:  # kept in the manifest for the report
         warn(note)
     checked = _take_stock(store, manifest, plan, sweep, columns, warn) if resume else None
     done = checked.done if checked is not None else np.zeros(plan.n_runs, dtype=bool)

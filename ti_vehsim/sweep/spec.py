@@ -349,7 +349,7 @@ class Sweep:
         notes = []
         for base in self.bases:
             track = base.scene.track
-            if track is None or not any(track.geometry().curvature != 0.0):
+            if track is None or not (track.geometry().curvature != 0.0).any():
                 continue
             worst = base.scene.dt if given is None else given
             if worst <= LAG_DT:
